@@ -1,0 +1,56 @@
+"""Batched free-camera servoing vs the same runs one at a time, as a ratio in one process.
+
+python benchmarks/bench_freecam.py [--runs 200] [--repeats 3]
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from vsgym.cameras import PinholeCamera
+from vsgym.controllers import IBVS, make_features
+from vsgym.freecam import random_start_poses, run_servo
+from vsgym.geometry import invert, transform_points
+from vsgym.targets import get_target
+
+
+def best_of(repeats, fn):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    cam = PinholeCamera(800, 400, 400, 800, 800)
+    tgt = get_target("tahri6")
+    X = transform_points(invert(tgt.desired_pose), tgt.points)
+    uv_star, _ = cam.project(X)
+    ctrl = IBVS(make_features("points", cam), uv_star, cam.depth(X), gain=0.1)
+    starts = random_start_poses(np.random.default_rng(0), tgt, cam, args.runs)
+
+    def batched():
+        return run_servo(ctrl, cam, tgt, starts, max_iter=300, record=False)
+
+    def one_by_one():
+        return [run_servo(ctrl, cam, tgt, s, max_iter=300, record=False) for s in starts]
+
+    res = batched()
+    iters = int(res.iterations.sum())
+    t_batch = best_of(args.repeats, batched)
+    t_loop = best_of(args.repeats, one_by_one)
+    print(f"{args.runs} runs of IBVS on tahri6, {iters} control iterations in all")
+    print(f"  batched:    {t_batch:.3f} s  ({iters / t_batch:,.0f} iterations/s)")
+    print(f"  one by one: {t_loop:.3f} s  ({iters / t_loop:,.0f} iterations/s)")
+    print(f"  speed-up of batching: {t_loop / t_batch:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""The image-based control law v = -lambda L_hat^+ (s - s*), batched over runs.
+
+L_hat is the interaction matrix the controller can compute: at the current features,
+at the desired ones, or the mean of both (ViSP's CURRENT, DESIRED and MEAN), with
+depths that are true (an oracle), desired (constant, the reference's depths) or
+estimated from the apparent size of the target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from vsgym._checks import choice, finite_scalar, float_array
+from vsgym._types import FloatArray, Pixels, Twist
+from vsgym.cameras import Camera, PinholeCamera
+
+__all__ = ["FeatureSet", "AdaptiveGain", "IBVS", "INTERACTION_MODES", "DEPTH_MODES"]
+
+InteractionMode = Literal["current", "desired", "mean"]
+DepthMode = Literal["true", "desired", "estimated"]
+INTERACTION_MODES: tuple[str, ...] = ("current", "desired", "mean")
+DEPTH_MODES: tuple[str, ...] = ("true", "desired", "estimated")
+
+
+class FeatureSet(Protocol):
+    """What a control law needs of a feature set: values, interaction, error."""
+
+    camera: Camera
+    name: str
+
+    def value(self, uv: Pixels) -> FloatArray:
+        """(..., N, 2) pixels -> (..., k) features."""
+        ...
+
+    def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
+        """(..., k, 6) interaction matrix at the pixels, with per-point depths (..., N)."""
+        ...
+
+    def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
+        """Feature error (wraps angles where a feature is one)."""
+        ...
+
+
+@dataclass(frozen=True)
+class AdaptiveGain:
+    """ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf.
+
+    ``x`` is the infinity norm of the feature error, as in ViSP's vpAdaptiveGain:
+    the gain is ``gain_zero`` near the goal (fast final convergence) and ``gain_inf``
+    for large errors (moderate velocities), with slope ``slope_zero`` at x = 0.
+    """
+
+    gain_zero: float = 4.0
+    gain_inf: float = 0.4
+    slope_zero: float = 30.0
+
+    def __post_init__(self) -> None:
+        l0 = finite_scalar("gain_zero", self.gain_zero, positive=True)
+        linf = finite_scalar("gain_inf", self.gain_inf, positive=True)
+        finite_scalar("slope_zero", self.slope_zero, nonneg=True)
+        if l0 < linf:
+            raise ValueError(f"gain_zero must be >= gain_inf, got {l0} < {linf}")
+
+    def __call__(self, error: FloatArray) -> FloatArray:
+        """Gain per run for errors (..., k)."""
+        x = np.max(np.abs(error), axis=-1)
+        a = self.gain_zero - self.gain_inf
+        if a == 0:
+            return np.full(x.shape, self.gain_inf)
+        return a * np.exp(-self.slope_zero * x / a) + self.gain_inf
+
+
+def _apparent_size(camera: Camera, uv: Pixels) -> FloatArray:
+    """RMS distance of the points to their centroid (..,), inversely proportional to depth.
+
+    On the normalized plane for a pinhole (exact for a fronto-parallel target), on the
+    unit sphere otherwise (exact for a target on a sphere about the camera).
+    """
+    pts = camera.normalize(uv) if isinstance(camera, PinholeCamera) else camera.lift(uv)[0]
+    return np.sqrt(np.mean(np.sum((pts - pts.mean(axis=-2, keepdims=True)) ** 2, -1), -1))
+
+
+@dataclass
+class IBVS:
+    """Image-based visual servoing v = -lambda L_hat^+ (s - s*) (Chaumette & Hutchinson 2006).
+
+    Args:
+        features: the feature set, holding the controller's (nominal) camera model.
+        uv_star: (N, 2) pixels of the target in the reference image.
+        depth_star: (N,) depths of the points at the reference pose, in the nominal
+            model's convention (``features.camera.depth``).
+        gain: lambda > 0, or an ``AdaptiveGain``.
+        interaction: L_hat at the "current" features, at the "desired" ones, or the
+            "mean" of both matrices.
+        depth: depths in L_hat: "true" (given at every step), "desired" (depth_star), or
+            "estimated" (depth_star scaled by the ratio of the target's apparent size in
+            the reference and current images; exact for a fronto-parallel target seen
+            by a pinhole camera).
+
+    ``twist`` returns the camera velocity (v, omega) in the current camera frame, in
+    units of the feature error per unit time of the simulator's step.
+    """
+
+    features: FeatureSet
+    uv_star: Pixels
+    depth_star: FloatArray
+    gain: float | AdaptiveGain = 0.1
+    interaction: InteractionMode = "current"
+    depth: DepthMode = "true"
+    s_star: FloatArray = field(init=False, repr=False)
+    L_star: FloatArray = field(init=False, repr=False)
+    _spread_star: float = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        choice("interaction", self.interaction, INTERACTION_MODES)
+        choice("depth", self.depth, DEPTH_MODES)
+        if not isinstance(self.gain, AdaptiveGain):
+            self.gain = finite_scalar("gain", self.gain, positive=True)
+        self.uv_star = float_array("uv_star", self.uv_star, (-1, 2))
+        self.depth_star = float_array("depth_star", self.depth_star, (-1,))
+        if self.uv_star.shape[:-1] != self.depth_star.shape:
+            raise ValueError(
+                f"uv_star {self.uv_star.shape} and depth_star {self.depth_star.shape} disagree"
+            )
+        self.s_star = self.features.value(self.uv_star)
+        self.L_star = self.features.interaction(self.uv_star, self.depth_star)
+        self._spread_star = _apparent_size(self.features.camera, self.uv_star)
+
+    def depth_estimate(self, uv: Pixels, true_depth: FloatArray | None = None) -> FloatArray:
+        """The depths the controller uses at the current image (..., N)."""
+        if self.depth == "true":
+            if true_depth is None:
+                raise ValueError("depth='true' needs the true depths at every step")
+            return float_array("true_depth", true_depth, (-1,))
+        if self.depth == "desired":
+            return np.broadcast_to(self.depth_star, uv.shape[:-1])
+        scale = self._spread_star / _apparent_size(self.features.camera, uv)
+        return self.depth_star * scale[..., None]
+
+    def twist(self, uv: Pixels, true_depth: FloatArray | None = None) -> tuple[Twist, FloatArray]:
+        """Camera velocity for the current image points.
+
+        Args:
+            uv: (..., N, 2) current pixels, in the order of ``uv_star``; must be finite
+                (a point that left the model's domain cannot be servoed on).
+            true_depth: (..., N) true depths, required when ``depth == "true"``.
+
+        Returns:
+            twist: (..., 6) camera velocity (v, omega), camera frame.
+            error: (..., k) feature error s - s*.
+        """
+        uv = float_array("uv", uv, self.uv_star.shape)
+        s = self.features.value(uv)
+        e = self.features.error(s, self.s_star)
+        if self.interaction == "desired":
+            L = np.broadcast_to(self.L_star, e.shape + (6,))
+        else:
+            L = self.features.interaction(uv, self.depth_estimate(uv, true_depth))
+            if self.interaction == "mean":
+                L = 0.5 * (L + self.L_star)
+        lam = self.gain(e) if isinstance(self.gain, AdaptiveGain) else self.gain
+        v = -np.asarray(lam)[..., None] * np.einsum("...ij,...j->...i", np.linalg.pinv(L), e)
+        return v, e

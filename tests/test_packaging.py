@@ -1,0 +1,99 @@
+"""The package installs as one `vsgym` namespace, from a wheel as well as editable."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BLOCK_HEAVY = """
+import importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in {'pybullet', 'gymnasium', 'torch', 'stable_baselines3'}:
+            raise ImportError(f'{name} is blocked in this test')
+sys.meta_path.insert(0, Block())
+"""
+
+
+def run_python(code, cwd, env=None):
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_core_and_controllers_import_without_pybullet_gymnasium_torch(tmp_path):
+    code = BLOCK_HEAVY + (
+        "import vsgym.cameras, vsgym.geometry, vsgym.targets, vsgym.freecam, vsgym.controllers\n"
+        "import vsgym.cli, vsgym.plotting\n"
+        "heavy = {'pybullet', 'gymnasium', 'torch'} & set(sys.modules)\n"
+        "assert not heavy, heavy\n"
+        "print('ok')\n"
+    )
+    proc = run_python(code, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "ok"
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dist")
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    (whl,) = out.glob("vsgym-*.whl")
+    return whl
+
+
+def test_wheel_holds_one_namespace(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
+    assert tops == {"vsgym"}, tops
+    for sub in ("controllers", "envs", "training"):
+        assert f"vsgym/{sub}/__init__.py" in names
+    assert "vsgym/py.typed" in names
+
+
+def test_wheel_install_imports_outside_the_repo(wheel, tmp_path):
+    site = tmp_path / "site"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "-q",
+            "--target",
+            str(site),
+            str(wheel),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert not {"controllers", "envs", "training"} & {p.name for p in site.iterdir()}
+    env = dict(os.environ, PYTHONPATH=str(site))
+    # drop the editable install's import hook: only the wheel's files may be found
+    code = (
+        "import sys\n"
+        "sys.meta_path = [f for f in sys.meta_path if 'editable' not in type(f).__module__]\n"
+        "import vsgym, vsgym.controllers, vsgym.envs, vsgym.training, vsgym.cameras\n"
+        f"assert vsgym.controllers.__file__.startswith({str(site)!r}), vsgym.controllers.__file__\n"
+        "from vsgym.cli import main\n"
+        "print(main(['servo', '--seed', '1']))\n"
+    )
+    empty = tmp_path / "elsewhere"
+    empty.mkdir()
+    proc = run_python(code, empty, env)
+    assert proc.returncode == 0, proc.stderr
+    assert "converged" in proc.stdout

@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
+
+from vsgym.geometry import (
+    adjoint,
+    integrate_twist,
+    invert,
+    make_pose,
+    pose_error,
+    pose_from_rotvec,
+    se3_exp,
+    skew,
+    transform_points,
+)
+
+
+def twist_matrix(xi):
+    M = np.zeros((4, 4))
+    M[:3, :3] = skew(xi[3:])
+    M[:3, 3] = xi[:3]
+    return M
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e-5, 1e-3, 0.1, 1.0, 3.0])
+def test_se3_exp_matches_matrix_exponential(scale):
+    rng = np.random.default_rng(0)
+    xis = rng.normal(size=(20, 6)) * scale
+    T = se3_exp(xis)
+    for xi, Ti in zip(xis, T):
+        np.testing.assert_allclose(Ti, expm(twist_matrix(xi)), atol=1e-13, rtol=1e-12)
+
+
+def test_exponential_of_a_screw_composes():
+    xi = np.array([0.1, -0.3, 0.2, 0.4, -0.2, 0.7])
+    np.testing.assert_allclose(se3_exp(0.3 * xi) @ se3_exp(0.5 * xi), se3_exp(0.8 * xi), atol=1e-14)
+    T0 = pose_from_rotvec([0.1, 0.2, 0.3], [1, 2, 3])
+    np.testing.assert_allclose(integrate_twist(T0, xi, 0.8), T0 @ se3_exp(0.8 * xi), atol=1e-14)
+
+
+def test_body_frame_twist_moves_along_the_camera_axes():
+    # camera turned 90 deg about x: its z axis is the world's -y
+    T = make_pose(Rotation.from_euler("x", 90, degrees=True).as_matrix(), [0, 0, 0])
+    T1 = integrate_twist(T, np.array([0, 0, 0.5, 0, 0, 0]), 2.0)
+    np.testing.assert_allclose(T1[:3, 3], [0, -1.0, 0], atol=1e-15)
+
+
+def test_static_points_move_as_minus_v_minus_omega_cross_x():
+    # the convention every interaction matrix relies on
+    X = np.array([[0.3, -0.2, 1.4], [-0.5, 0.1, 0.8]])
+    v, w = np.array([0.2, -0.1, 0.3]), np.array([0.05, 0.4, -0.2])
+    h = 1e-6
+    moved = lambda s: transform_points(invert(se3_exp(s * np.r_[v, w])), X)  # noqa: E731
+    rate = (moved(h) - moved(-h)) / (2 * h)
+    np.testing.assert_allclose(rate, -v - np.cross(w, X), atol=1e-9)
+
+
+def test_invert_transform_and_adjoint():
+    rng = np.random.default_rng(2)
+    T = pose_from_rotvec(rng.normal(size=(5, 3)), rng.normal(size=(5, 3)))
+    np.testing.assert_allclose(T @ invert(T), np.broadcast_to(np.eye(4), T.shape), atol=1e-14)
+    X = rng.normal(size=(5, 7, 3))
+    back = transform_points(invert(T), transform_points(T, X))
+    np.testing.assert_allclose(back, X, atol=1e-13)
+    # Ad(T) xi == (T xi^ T^-1)^vee
+    xi = rng.normal(size=6)
+    A = adjoint(T[0]) @ xi
+    M = T[0] @ twist_matrix(xi) @ invert(T[0])
+    np.testing.assert_allclose(A, np.r_[M[:3, 3], M[2, 1], M[0, 2], M[1, 0]], atol=1e-13)
+
+
+def test_pose_error():
+    T_ref = pose_from_rotvec([0.0, 0.0, 0.0], [0, 0, 0])
+    T = pose_from_rotvec([0, np.deg2rad(30), 0], [0.003, -0.004, 0])
+    t, r = pose_error(T, T_ref)
+    assert t == pytest.approx(0.005) and r == pytest.approx(np.deg2rad(30))
+    t, r = pose_error(np.stack([T, T_ref]), T)
+    np.testing.assert_allclose(t, [0, 0.005], atol=1e-15)
+    np.testing.assert_allclose(r, [0, np.deg2rad(30)], atol=1e-15)
+    tiny = pose_from_rotvec([1e-9, 0, 0], [0, 0, 0])
+    assert pose_error(tiny, T_ref)[1] == pytest.approx(1e-9, rel=1e-6)
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError, match=r"twist must have shape \(\.\.\., 6\)"):
+        se3_exp(np.zeros(5))
+    with pytest.raises(ValueError, match="NaN"):
+        se3_exp(np.full(6, np.nan))

@@ -1,0 +1,329 @@
+"""Camera models: the pinhole camera (with zoom) and the unified central model (fisheye).
+
+Both are pure numpy, immutable, and batched over points: every method takes arrays of
+shape ``(..., N, 3)`` or ``(..., N, 2)`` with any leading batch dimensions.
+
+Conventions: camera frame x right, y down, z forward; pixels (u, v) with u along the
+image rows (right) and v down; the intrinsic matrix is the one of Malis 2003, eq. (3)::
+
+    K = [[f, skew * f, u0],
+         [0, aspect * f, v0],
+         [0, 0,          1]]
+
+A point that does not project (behind a pinhole, outside the unified model's domain)
+is reported by the returned mask; its pixel entries are NaN so that a caller who
+ignores the mask fails loudly instead of servoing on garbage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vsgym._checks import finite_scalar, float_array, positive_int
+from vsgym._types import FloatArray, Mask, Matrix3, Normalized, Pixels, Points3, Rays
+
+__all__ = ["PinholeCamera", "UnifiedCamera", "ZoomLens", "Camera"]
+
+
+@dataclass(frozen=True)
+class ZoomLens:
+    """Limits of a zoom lens, in pixels: focal range and the fastest focal change.
+
+    Args:
+        f_min: shortest focal length (widest view), pixels.
+        f_max: longest focal length, pixels.
+        max_rate: largest |df/dt| in pixels per second (``inf`` for an instant zoom).
+    """
+
+    f_min: float
+    f_max: float
+    max_rate: float = math.inf
+
+    def __post_init__(self) -> None:
+        f_min = finite_scalar("f_min", self.f_min, positive=True)
+        f_max = finite_scalar("f_max", self.f_max, positive=True)
+        if f_max < f_min:
+            raise ValueError(f"f_max must be >= f_min, got f_min={f_min}, f_max={f_max}")
+        rate = float(self.max_rate)
+        if math.isnan(rate) or rate <= 0:
+            raise ValueError(f"max_rate must be > 0 (inf allowed), got {self.max_rate!r}")
+        object.__setattr__(self, "f_min", f_min)
+        object.__setattr__(self, "f_max", f_max)
+        object.__setattr__(self, "max_rate", rate)
+
+    def contains(self, f: float) -> bool:
+        """Whether the focal length ``f`` lies within the lens' range."""
+        return self.f_min <= f <= self.f_max
+
+    def step(self, f: float, rate: float, dt: float) -> float:
+        """Focal length after commanding ``rate`` (px/s) for ``dt`` seconds from ``f``.
+
+        The rate is clipped to ``max_rate`` and the result to ``[f_min, f_max]``.
+        """
+        rate = finite_scalar("zoom rate", rate)
+        dt = finite_scalar("dt", dt, nonneg=True)
+        rate = float(np.clip(rate, -self.max_rate, self.max_rate))
+        return float(np.clip(f + rate * dt, self.f_min, self.f_max))
+
+
+@dataclass(frozen=True)
+class _Intrinsics:
+    """Intrinsic parameters and image geometry shared by the camera models."""
+
+    f: float
+    u0: float
+    v0: float
+    width: int
+    height: int
+    aspect: float = dataclasses.field(default=1.0, kw_only=True)
+    skew: float = dataclasses.field(default=0.0, kw_only=True)
+    zoom: ZoomLens | None = dataclasses.field(default=None, kw_only=True)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "f", finite_scalar("f", self.f, positive=True))
+        set_(self, "u0", finite_scalar("u0", self.u0))
+        set_(self, "v0", finite_scalar("v0", self.v0))
+        set_(self, "width", positive_int("width", self.width))
+        set_(self, "height", positive_int("height", self.height))
+        set_(self, "aspect", finite_scalar("aspect", self.aspect, positive=True))
+        set_(self, "skew", finite_scalar("skew", self.skew))
+        if self.zoom is not None:
+            if not isinstance(self.zoom, ZoomLens):
+                raise TypeError(f"zoom must be a ZoomLens or None, got {type(self.zoom).__name__}")
+            if not self.zoom.contains(self.f):
+                raise ValueError(
+                    f"f={self.f} is outside the zoom range [{self.zoom.f_min}, {self.zoom.f_max}]"
+                )
+
+    # --- intrinsics -------------------------------------------------------------------
+    @property
+    def K(self) -> Matrix3:  # noqa: N802 (the papers' name)
+        """The 3x3 intrinsic matrix of Malis 2003 eq. (3)."""
+        return np.array(
+            [
+                [self.f, self.skew * self.f, self.u0],
+                [0.0, self.aspect * self.f, self.v0],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+
+    def to_pixels(self, m: Normalized) -> Pixels:
+        """Map normalized coordinates (x, y) to pixels: p = K (x, y, 1)."""
+        m = float_array("m", m, (-1, 2), finite=False)
+        x, y = m[..., 0], m[..., 1]
+        u = self.f * (x + self.skew * y) + self.u0
+        v = self.aspect * self.f * y + self.v0
+        return np.stack([u, v], axis=-1)
+
+    def normalize(self, uv: Pixels) -> Normalized:
+        """Map pixels to normalized coordinates: the first two entries of K^-1 (u, v, 1)."""
+        uv = float_array("uv", uv, (-1, 2), finite=False)
+        y = (uv[..., 1] - self.v0) / (self.aspect * self.f)
+        x = (uv[..., 0] - self.u0) / self.f - self.skew * y
+        return np.stack([x, y], axis=-1)
+
+    def in_image(self, uv: Pixels) -> Mask:
+        """Whether pixels lie inside the image rectangle [0, width] x [0, height]."""
+        uv = float_array("uv", uv, (-1, 2), finite=False)
+        u, v = uv[..., 0], uv[..., 1]
+        with np.errstate(invalid="ignore"):
+            return (u >= 0) & (u <= self.width) & (v >= 0) & (v <= self.height)
+
+    # --- zoom -------------------------------------------------------------------------
+    def with_focal(self, f: float):
+        """A copy of this camera with focal length ``f`` (checked against the zoom range)."""
+        return dataclasses.replace(self, f=f)
+
+    def zoomed(self, rate: float, dt: float):
+        """A copy after commanding a focal rate ``rate`` (px/s) for ``dt`` seconds.
+
+        Raises:
+            ValueError: the camera has no zoom lens.
+        """
+        if self.zoom is None:
+            raise ValueError("this camera has a fixed focal length (zoom=None)")
+        return self.with_focal(self.zoom.step(self.f, rate, dt))
+
+    # --- fields of view ---------------------------------------------------------------
+    def _angle_from_axis(self, m: Normalized) -> FloatArray:
+        rays, valid = self._lift_normalized(m)
+        angle = np.arccos(np.clip(rays[..., 2], -1.0, 1.0))
+        return np.where(valid, angle, self._max_angle)
+
+    @property
+    def fov(self) -> tuple[float, float]:
+        """Horizontal and vertical fields of view (radians) through the principal point.
+
+        Measured between the rays of the image borders; a border pixel outside the
+        model's valid region counts as the model's widest ray.
+        """
+        edges = np.array(
+            [[0.0, self.v0], [self.width, self.v0], [self.u0, 0.0], [self.u0, self.height]]
+        )
+        a = self._angle_from_axis(self.normalize(edges))
+        return float(a[0] + a[1]), float(a[2] + a[3])
+
+    # --- model-specific hooks ---------------------------------------------------------
+    @property
+    def _max_angle(self) -> float:
+        """Widest angle from the optical axis that the model images (radians)."""
+        return math.pi / 2
+
+    def _lift_normalized(self, m: Normalized) -> tuple[Rays, Mask]:
+        raise NotImplementedError
+
+    def lift(self, uv: Pixels) -> tuple[Rays, Mask]:
+        """Back-project pixels to unit vectors on the projection sphere (camera frame).
+
+        Returns:
+            rays: (..., N, 3) unit vectors; NaN where ``valid`` is False.
+            valid: (..., N) whether the pixel is the image of a ray of the model.
+        """
+        return self._lift_normalized(self.normalize(uv))
+
+    def project(self, X: Points3) -> tuple[Pixels, Mask]:
+        """Project camera-frame points to pixels.
+
+        Returns:
+            uv: (..., N, 2) pixels; NaN where ``valid`` is False.
+            valid: (..., N) whether the point lies in the model's projection domain
+                (it may still fall outside the image: see ``visible``).
+        """
+        m, valid = self.project_normalized(X)
+        return self.to_pixels(m), valid
+
+    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
+        """Project camera-frame points to normalized coordinates m (K^-1 p); see ``project``."""
+        raise NotImplementedError
+
+    def visible(self, X: Points3) -> Mask:
+        """Whether camera-frame points project into the image."""
+        uv, valid = self.project(X)
+        return valid & self.in_image(uv)
+
+    def depth(self, X: Points3) -> FloatArray:
+        """The model's depth of camera-frame points: the scale that maps a ray back to X."""
+        raise NotImplementedError
+
+    def ray_to_point(self, m: Normalized, depth: FloatArray) -> Points3:
+        """Camera-frame points from normalized coordinates and the model's depth."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class PinholeCamera(_Intrinsics):
+    """Perspective (pinhole) camera, optionally with a zoom lens.
+
+    Args:
+        f: focal length, pixels (> 0).
+        u0, v0: principal point, pixels.
+        width, height: image size, pixels.
+        aspect: keyword only; ratio of the vertical to the horizontal focal length (Malis' r).
+        skew: keyword only; skew factor s (K[0, 1] = s f).
+        zoom: keyword only; optional ``ZoomLens``; ``with_focal`` and ``zoomed`` respect it.
+
+    Depth convention: ``depth(X)`` is Z, the coordinate along the optical axis.
+    """
+
+    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:  # noqa: D102
+        X = float_array("X", X, (-1, 3))
+        Z = X[..., 2]
+        valid = Z > 0
+        safe = np.where(valid, Z, 1.0)
+        m = X[..., :2] / safe[..., None]
+        m[~valid] = np.nan
+        return m, valid
+
+    def _lift_normalized(self, m: Normalized) -> tuple[Rays, Mask]:
+        h = np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1)
+        valid = np.all(np.isfinite(m), axis=-1)
+        return h / np.linalg.norm(h, axis=-1, keepdims=True), valid
+
+    def depth(self, X: Points3) -> FloatArray:  # noqa: D102
+        return float_array("X", X, (-1, 3))[..., 2]
+
+    def ray_to_point(self, m: Normalized, depth: FloatArray) -> Points3:  # noqa: D102
+        depth = np.asarray(depth, dtype=float)
+        return np.concatenate([m, np.ones(m.shape[:-1] + (1,))], axis=-1) * depth[..., None]
+
+
+@dataclass(frozen=True)
+class UnifiedCamera(_Intrinsics):
+    """Unified central projection model (Geyer-Daniilidis, Barreto, Mei), Tahri 2010 eq. (1)-(2).
+
+    A point X is projected onto the unit sphere, then perspectively from a centre
+    shifted by ``xi`` along -z: m = (X / (Z + xi |X|), Y / (Z + xi |X|), 1), p = K m.
+    ``xi = 0`` is exactly the pinhole camera; ``xi = 1`` the parabolic mirror; fisheye
+    lenses are well modelled with xi around 1 to 2.
+
+    Domain: a point projects one-to-one where Z/|X| > -min(xi, 1/xi); for xi > 1 only the
+    image disk of normalized radius 1/sqrt(xi^2 - 1) is made of rays, and points
+    further back would fold onto it, so they are reported invalid. The widest field of
+    view is 2 arccos(-min(xi, 1/xi)), above 180 degrees for any xi > 0.
+
+    Args:
+        f, u0, v0, width, height, aspect, skew, zoom: as for ``PinholeCamera``.
+        xi: mirror / lens parameter, >= 0.
+
+    Depth convention: ``depth(X)`` is the range |X| (Z can be negative beyond 180 deg).
+    """
+
+    xi: float
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "xi", finite_scalar("xi", self.xi, nonneg=True))
+
+    @property
+    def _max_angle(self) -> float:
+        return math.acos(self._cos_limit)
+
+    @property
+    def _cos_limit(self) -> float:
+        """Smallest Z/|X| of the one-to-one domain (exclusive)."""
+        return -min(self.xi, 1.0 / self.xi) if self.xi > 0 else 0.0
+
+    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:  # noqa: D102
+        X = float_array("X", X, (-1, 3))
+        rho = np.linalg.norm(X, axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            valid = (rho > 0) & (X[..., 2] > self._cos_limit * rho)
+        denom = np.where(valid, X[..., 2] + self.xi * rho, 1.0)
+        m = X[..., :2] / denom[..., None]
+        m[~valid] = np.nan
+        return m, valid
+
+    def _lift_normalized(self, m: Normalized) -> tuple[Rays, Mask]:
+        x, y = m[..., 0], m[..., 1]
+        r2 = x * x + y * y
+        disc = 1.0 + (1.0 - self.xi**2) * r2
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(r2) & (disc >= 0)
+        lam = (self.xi + np.sqrt(np.where(valid, disc, 0.0))) / (1.0 + np.where(valid, r2, 0.0))
+        rays = np.stack([lam * x, lam * y, lam - self.xi], axis=-1)
+        rays[~valid] = np.nan
+        return rays, valid
+
+    def valid_image(self, uv: Pixels) -> Mask:
+        """Whether pixels are inside the image and are images of rays of the model."""
+        return self.in_image(uv) & self.lift(uv)[1]
+
+    def valid_mask(self) -> Mask:
+        """(height, width) mask of the pixel centres that are images of rays."""
+        u, v = np.meshgrid(np.arange(self.width) + 0.5, np.arange(self.height) + 0.5)
+        return self.lift(np.stack([u, v], axis=-1))[1]
+
+    def depth(self, X: Points3) -> FloatArray:  # noqa: D102
+        return np.linalg.norm(float_array("X", X, (-1, 3)), axis=-1)
+
+    def ray_to_point(self, m: Normalized, depth: FloatArray) -> Points3:  # noqa: D102
+        return self._lift_normalized(m)[0] * np.asarray(depth, dtype=float)[..., None]
+
+
+Camera = PinholeCamera | UnifiedCamera
+"""Any camera model of the suite."""

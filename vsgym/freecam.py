@@ -1,0 +1,276 @@
+"""Free-flying camera simulator: exact SE(3) integration of camera twists, batched over runs.
+
+It replaces the robot and the physics engine by the exact motion of a camera that
+executes the commanded twist, which is what the papers' simulation studies assume.
+State: the poses T_tc (camera in the target frame) of B independent runs; one call to
+``step`` advances all of them, so a study of hundreds of runs is one vectorised loop.
+
+``run_servo`` closes the loop with any controller that maps image points to a twist.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vsgym._checks import finite_scalar, float_array, positive_int
+from vsgym._types import BoolArray, FloatArray, Pixels, Pose, Twist
+from vsgym.cameras import Camera
+from vsgym.geometry import integrate_twist, invert, pose_error, pose_from_rotvec, transform_points
+from vsgym.targets import Target
+
+__all__ = [
+    "FreeCamera",
+    "Controller",
+    "ServoResult",
+    "STATUSES",
+    "run_servo",
+    "random_start_poses",
+]
+
+STATUSES: tuple[str, ...] = ("converged", "local_minimum", "diverged", "max_iter")
+"""How a run ends: at the goal; stalled away from it; lost (points left the model's
+domain, non-finite or runaway velocity); or still moving at the iteration limit."""
+
+
+class FreeCamera:
+    """Batched free-flying cameras.
+
+    Args:
+        poses: (B, 4, 4) or (4, 4) camera poses T_tc in the target frame.
+    """
+
+    def __init__(self, poses: Pose) -> None:
+        poses = float_array("poses", poses, (4, 4))
+        self.poses = np.array(poses.reshape(-1, 4, 4))
+
+    @property
+    def n_runs(self) -> int:
+        """Number of cameras B."""
+        return len(self.poses)
+
+    def points_in_camera(self, points: FloatArray, runs: BoolArray | None = None) -> FloatArray:
+        """Target-frame points (N, 3) expressed in each camera frame: (B, N, 3)."""
+        poses = self.poses if runs is None else self.poses[runs]
+        return transform_points(invert(poses), np.asarray(points, dtype=float))
+
+    def step(self, twist: Twist, dt: float = 1.0, runs: BoolArray | None = None) -> None:
+        """Move the cameras by the body-frame twists (B', 6) during ``dt``: T <- T exp(dt V).
+
+        Args:
+            twist: one twist per selected run, (v, omega) in each camera frame.
+            dt: duration of the step.
+            runs: optional boolean mask (B,) of the runs to move; the others stay.
+        """
+        twist = float_array("twist", twist, (6,))
+        idx = slice(None) if runs is None else runs
+        self.poses[idx] = integrate_twist(self.poses[idx], twist, dt)
+
+
+class Controller(Protocol):
+    """What ``run_servo`` needs: a twist from the current image points."""
+
+    def twist(self, uv: Pixels, true_depth: FloatArray | None = None) -> tuple[Twist, FloatArray]:
+        """(B, N, 2) pixels -> (B, 6) camera twist and (B, k) feature error."""
+        ...
+
+
+@dataclass
+class ServoResult:
+    """Outcome of ``run_servo`` for B runs; trajectories are (T+1, B, ...), NaN after a run ends.
+
+    Attributes:
+        status: (B,) one of ``STATUSES``.
+        iterations: (B,) control iterations executed.
+        final_poses: (B, 4, 4) final camera poses T_tc.
+        translation_error: (B,) final |t| to the desired pose, metres.
+        rotation_error: (B,) final rotation angle to the desired pose, radians.
+        uv, errors, twists, pose_errors: recorded trajectories (None unless ``record``):
+            pixels (T+1, B, N, 2), feature errors (T, B, k), twists (T, B, 6),
+            translation and rotation errors (T+1, B, 2).
+    """
+
+    status: np.ndarray
+    iterations: np.ndarray
+    final_poses: Pose
+    translation_error: FloatArray
+    rotation_error: FloatArray
+    uv: FloatArray | None = None
+    errors: FloatArray | None = None
+    twists: FloatArray | None = None
+    pose_errors: FloatArray | None = None
+    dt: float = 1.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def converged(self) -> BoolArray:
+        """(B,) whether each run reached the desired pose."""
+        return self.status == "converged"
+
+
+def run_servo(
+    controller: Controller,
+    camera: Camera,
+    target: Target,
+    start_poses: Pose,
+    *,
+    desired_pose: Pose | None = None,
+    max_iter: int = 1000,
+    dt: float = 1.0,
+    pixel_noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+    tol_translation: float = 1e-3,
+    tol_rotation: float = np.deg2rad(0.1),
+    stall_speed: float = 1e-7,
+    max_speed: float = 1e3,
+    record: bool = True,
+) -> ServoResult:
+    """Servo B free-flying cameras on ``target`` with ``controller`` until each run ends.
+
+    At every iteration the true ``camera`` images the target (plus Gaussian pixel
+    noise of std ``pixel_noise``), the controller returns a twist, and the camera
+    executes it for ``dt``. A run ends when the camera is within ``tol_translation``
+    (m) and ``tol_rotation`` (rad) of ``desired_pose`` (converged); when the twist
+    norm falls below ``stall_speed`` away from it (local minimum); when a point
+    leaves the camera model's domain or the twist is non-finite or above
+    ``max_speed`` (diverged); or after ``max_iter`` iterations (max_iter).
+
+    Args:
+        controller: maps (B, N, 2) pixels and true depths to twists.
+        camera: the true camera (the controller may hold a different nominal one).
+        target: the observed point set.
+        start_poses: (B, 4, 4) or (4, 4) initial camera poses T_tc.
+        desired_pose: (4, 4) goal pose T_tc; default ``target.desired_pose``.
+        max_iter: iteration limit.
+        dt: duration of one control iteration (the twist is applied for dt).
+        pixel_noise: std of the Gaussian noise added to the measured pixels.
+        rng: the noise's random generator, required when ``pixel_noise > 0``.
+        tol_translation: convergence tolerance on the translation, metres.
+        tol_rotation: convergence tolerance on the rotation angle, radians.
+        stall_speed: twist norm under which a run away from the goal has stalled.
+        max_speed: twist norm above which a run has diverged.
+        record: keep per-iteration trajectories (memory grows with B * max_iter).
+    """
+    max_iter = positive_int("max_iter", max_iter)
+    dt = finite_scalar("dt", dt, positive=True)
+    pixel_noise = finite_scalar("pixel_noise", pixel_noise, nonneg=True)
+    if pixel_noise > 0 and not isinstance(rng, np.random.Generator):
+        raise TypeError("pixel_noise > 0 needs rng, a numpy.random.Generator")
+    goal = (
+        target.desired_pose
+        if desired_pose is None
+        else float_array("desired_pose", desired_pose, (4, 4))
+    )
+
+    sim = FreeCamera(start_poses)
+    B, N = sim.n_runs, target.n_points
+    status = np.full(B, "max_iter", dtype=object)
+    iterations = np.zeros(B, dtype=int)
+    active = np.ones(B, dtype=bool)
+    uv_log, err_log, tw_log, pe_log = [], [], [], []
+
+    for it in range(max_iter + 1):
+        alive = active.copy()  # the runs that reach this frame
+        ids = np.flatnonzero(alive)
+        X = sim.points_in_camera(target.points, alive)
+        uv, valid = camera.project(X)
+        t_err, r_err = pose_error(sim.poses[alive], goal)
+        if record:
+            frame = np.full((B, N, 2), np.nan)
+            frame[alive] = uv
+            uv_log.append(frame)
+            pe = np.full((B, 2), np.nan)
+            pe[alive] = np.stack([t_err, r_err], -1)
+            pe_log.append(pe)
+        done = (t_err < tol_translation) & (r_err < tol_rotation)
+        lost = ~done & ~np.all(valid, axis=-1)
+        status[ids[done]] = "converged"
+        status[ids[lost]] = "diverged"
+        keep = ~(done | lost)
+        active[ids[~keep]] = False
+        if it == max_iter or not active.any():
+            break
+        uv, X = uv[keep], X[keep]
+
+        if pixel_noise > 0:
+            uv = uv + rng.normal(0.0, pixel_noise, size=uv.shape)
+        twist, err = controller.twist(uv, camera.depth(X))
+        speed = np.linalg.norm(twist, axis=-1)
+        bad = ~np.isfinite(speed) | (speed > max_speed)
+        stalled = ~bad & (speed < stall_speed)
+        ids = np.flatnonzero(active)
+        if record:
+            tw = np.full((B, 6), np.nan)
+            tw[ids] = twist
+            e = np.full((B, err.shape[-1]), np.nan)
+            e[ids] = err
+            tw_log.append(tw)
+            err_log.append(e)
+        status[ids[bad]] = "diverged"
+        status[ids[stalled]] = "local_minimum"
+        moving = ~(bad | stalled)
+        active[ids[~moving]] = False
+        sim.step(twist[moving], dt, active)
+        iterations[ids[moving]] += 1
+
+    t_err, r_err = pose_error(sim.poses, goal)
+    result = ServoResult(
+        status=status.astype(str),
+        iterations=iterations,
+        final_poses=sim.poses,
+        translation_error=t_err,
+        rotation_error=r_err,
+        dt=dt,
+    )
+    if record:
+        result.uv = np.stack(uv_log)
+        result.errors = np.stack(err_log) if err_log else np.zeros((0, B, 0))
+        result.twists = np.stack(tw_log) if tw_log else np.zeros((0, B, 6))
+        result.pose_errors = np.stack(pe_log)
+    return result
+
+
+def random_start_poses(
+    rng: np.random.Generator,
+    target: Target,
+    camera: Camera,
+    n: int = 1,
+    *,
+    translation_std: float = 0.15,
+    max_tilt: float = np.deg2rad(20.0),
+    max_roll: float = np.deg2rad(60.0),
+    min_depth: float = 0.2,
+    max_tries: int = 1000,
+) -> Pose:
+    """Seeded random initial poses around the target's desired pose, all points in view.
+
+    Each pose is the desired pose displaced by a translation with independent normal
+    components (std ``translation_std``, m) and a rotation whose axis-angle has x, y
+    components uniform in +-``max_tilt`` and z uniform in +-``max_roll`` (radians,
+    camera frame). Draws whose points do not all project into the image, or come
+    nearer than ``min_depth``, are rejected; ``max_tries`` draws per pose are allowed.
+
+    Returns:
+        (n, 4, 4) camera poses T_tc.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    n = positive_int("n", n)
+    out = []
+    tries = 0
+    while len(out) < n:
+        tries += 1
+        if tries > max_tries * n:
+            raise ValueError(
+                f"no start pose with every point in view after {tries - 1} draws; "
+                "reduce translation_std / max_tilt or use a wider camera"
+            )
+        t = rng.normal(0.0, translation_std, size=3)
+        rv = rng.uniform(-1.0, 1.0, size=3) * np.array([max_tilt, max_tilt, max_roll])
+        T = target.desired_pose @ pose_from_rotvec(rv, t)
+        X = transform_points(invert(T), target.points)
+        if np.all(camera.visible(X)) and np.all(camera.depth(X) > min_depth):
+            out.append(T)
+    return np.stack(out)

@@ -1,0 +1,124 @@
+"""Rigid-body geometry: poses, the exact SE(3) exponential of a twist, pose errors.
+
+Poses are 4x4 homogeneous matrices ``T_ab`` (frame b expressed in frame a), batched
+over leading dimensions. Rotations go through ``scipy.spatial.transform.Rotation``.
+Twists are (v, omega): linear then angular velocity, expressed in the body (camera)
+frame, so that a camera pose evolves as ``T_wc(t + dt) = T_wc(t) @ exp(dt * twist)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vsgym._checks import float_array
+from vsgym._types import FloatArray, Points3, Pose, Twist
+
+__all__ = [
+    "make_pose",
+    "pose_from_rotvec",
+    "invert",
+    "transform_points",
+    "skew",
+    "se3_exp",
+    "integrate_twist",
+    "pose_error",
+    "adjoint",
+]
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """Cross-product matrices (..., 3, 3) of vectors w (..., 3), so that W x = w x x."""
+    w = np.asarray(w, dtype=float)
+    z = np.zeros(w.shape[:-1])
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    return np.stack(
+        [np.stack([z, -wz, wy], -1), np.stack([wz, z, -wx], -1), np.stack([-wy, wx, z], -1)], -2
+    )
+
+
+def make_pose(R: FloatArray, t: FloatArray) -> Pose:
+    """Homogeneous transforms from rotation matrices (..., 3, 3) and translations (..., 3)."""
+    R = float_array("R", R, (3, 3))
+    t = float_array("t", t, (3,))
+    shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    T = np.zeros(shape + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = t
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def pose_from_rotvec(rotvec: FloatArray, t: FloatArray) -> Pose:
+    """Pose from a rotation vector theta*u (radians) and a translation (metres)."""
+    rotvec = float_array("rotvec", rotvec, (3,))
+    flat = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix()
+    return make_pose(flat.reshape(rotvec.shape[:-1] + (3, 3)), t)
+
+
+def invert(T: Pose) -> Pose:
+    """Inverse of homogeneous transforms: (R, t)^-1 = (R^T, -R^T t)."""
+    T = float_array("T", T, (4, 4))
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    return make_pose(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
+
+
+def transform_points(T_ab: Pose, X_b: Points3) -> Points3:
+    """Express points given in frame b in frame a: X_a = R_ab X_b + t_ab.
+
+    ``T_ab`` is (..., 4, 4) and ``X_b`` is (..., N, 3); batch dimensions broadcast.
+    """
+    T_ab = np.asarray(T_ab, dtype=float)
+    X_b = np.asarray(X_b, dtype=float)
+    return np.einsum("...ij,...nj->...ni", T_ab[..., :3, :3], X_b) + T_ab[..., None, :3, 3]
+
+
+def se3_exp(twist: Twist) -> Pose:
+    """Exact exponential of twists xi = (v, omega): the rigid motion of a constant screw.
+
+    The rotation is ``Rotation.from_rotvec(omega)``; the translation is J(omega) v with
+    the left Jacobian of SO(3), J = I + (1 - cos t)/t^2 W + (t - sin t)/t^3 W^2
+    (t = |omega|, W = skew(omega)), evaluated by its Taylor series for small t.
+    """
+    twist = float_array("twist", twist, (6,))
+    v, w = twist[..., :3], twist[..., 3:]
+    flat_w = w.reshape(-1, 3)
+    R = Rotation.from_rotvec(flat_w).as_matrix().reshape(w.shape[:-1] + (3, 3))
+    theta2 = np.sum(w * w, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    ts = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+    b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (ts - np.sin(ts)) / ts**3)
+    W = skew(w)
+    J = np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+    return make_pose(R, np.einsum("...ij,...j->...i", J, v))
+
+
+def integrate_twist(T: Pose, twist: Twist, dt: float | FloatArray = 1.0) -> Pose:
+    """Pose after applying the body-frame twist for ``dt``: T @ exp(dt * twist)."""
+    dt = np.asarray(dt, dtype=float)
+    return np.asarray(T, dtype=float) @ se3_exp(np.asarray(twist, dtype=float) * dt[..., None])
+
+
+def pose_error(T: Pose, T_ref: Pose) -> tuple[FloatArray, FloatArray]:
+    """Translation (metres) and rotation angle (radians) between poses of the same frame.
+
+    Both poses are of the camera in one common frame; the error is that of the
+    relative pose T_ref^-1 T: |t| and the angle of its rotation, in [0, pi].
+    """
+    D = invert(T_ref) @ np.asarray(T, dtype=float)
+    trans = np.linalg.norm(D[..., :3, 3], axis=-1)
+    angle = Rotation.from_matrix(D[..., :3, :3].reshape(-1, 3, 3)).magnitude()
+    return trans, angle.reshape(trans.shape)
+
+
+def adjoint(T: Pose) -> FloatArray:
+    """(..., 6, 6) adjoint of T_ab: maps a twist (v, omega) in frame b to frame a."""
+    T = np.asarray(T, dtype=float)
+    R, t = T[..., :3, :3], T[..., :3, 3]
+    A = np.zeros(T.shape[:-2] + (6, 6))
+    A[..., :3, :3] = R
+    A[..., 3:, 3:] = R
+    A[..., :3, 3:] = skew(t) @ R
+    return A

@@ -1,0 +1,95 @@
+"""Figures of servoing runs in the style of the papers (Tahri 2010 Figs. 6-8, Malis 2003 Fig. 4).
+
+Matplotlib is imported lazily with the non-interactive Agg backend, so the core
+stays importable and plotting works on machines without a display.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from vsgym.cameras import Camera, UnifiedCamera
+from vsgym.freecam import ServoResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+__all__ = ["plot_servo_run"]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_servo_run(
+    result: ServoResult, camera: Camera, uv_star: np.ndarray, *, run: int = 0, title: str = ""
+) -> Figure:
+    """Six panels for one run, like the papers' figures.
+
+    Feature errors, translational and rotational velocities, the image trajectories
+    of the points, and the translation and rotation errors.
+
+    Args:
+        result: a ``run_servo`` result recorded with ``record=True``.
+        camera: the true camera (for the image frame).
+        uv_star: (N, 2) desired pixels.
+        run: which run of the batch to draw.
+        title: figure title.
+    """
+    if result.uv is None:
+        raise ValueError("the result has no trajectories: run run_servo(..., record=True)")
+    plt = _pyplot()
+    n_it = int(result.iterations[run])
+    k = np.arange(n_it + 1) * result.dt
+    err = result.errors[:n_it, run]
+    tw = result.twists[:n_it, run]
+    uv = result.uv[: n_it + 1, run]
+    pe = result.pose_errors[: n_it + 1, run]
+
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
+    ax = axes[0, 0]
+    ax.plot(k[:n_it], err, lw=1)
+    ax.set(title="(a) feature errors s - s*", xlabel="iteration", ylabel="error")
+    ax = axes[0, 1]
+    for i, name in enumerate(("v_x", "v_y", "v_z")):
+        ax.plot(k[:n_it], tw[:, i], label=name)
+    ax.set(title="(b) translational velocity", xlabel="iteration", ylabel="m / step")
+    ax.legend()
+    ax = axes[0, 2]
+    for i, name in enumerate(("w_x", "w_y", "w_z")):
+        ax.plot(k[:n_it], tw[:, 3 + i], label=name)
+    ax.set(title="(c) rotational velocity", xlabel="iteration", ylabel="rad / step")
+    ax.legend()
+
+    ax = axes[1, 0]
+    ax.add_patch(plt.Rectangle((0, 0), camera.width, camera.height, fill=False, ec="0.5", ls="--"))
+    for j in range(uv.shape[1]):
+        line = ax.plot(uv[:, j, 0], uv[:, j, 1], lw=1)[0]
+        ax.plot(uv[0, j, 0], uv[0, j, 1], "o", color=line.get_color(), mfc="none")
+        ax.plot(uv_star[j, 0], uv_star[j, 1], "*", color=line.get_color(), ms=10)
+    if isinstance(camera, UnifiedCamera) and camera.xi > 1:  # border of the pixels that are rays
+        centres_u = np.arange(camera.width) + 0.5
+        centres_v = np.arange(camera.height) + 0.5
+        ax.contour(centres_u, centres_v, camera.valid_mask(), levels=[0.5], colors="0.5")
+    ax.set(title="(d) image trajectories (o start, * goal)", xlabel="u (px)", ylabel="v (px)")
+    ax.set_aspect("equal")
+    ax.invert_yaxis()
+
+    ax = axes[1, 1]
+    ax.semilogy(k, np.maximum(pe[:, 0], 1e-12) * 1e3)
+    ax.set(title="(e) translation error", xlabel="iteration", ylabel="mm")
+    ax = axes[1, 2]
+    ax.semilogy(k, np.maximum(np.rad2deg(pe[:, 1]), 1e-12))
+    ax.set(title="(f) rotation error", xlabel="iteration", ylabel="deg")
+    for a in (axes[1, 1], axes[1, 2], *axes[0]):
+        a.grid(True, alpha=0.3)
+    status = result.status[run]
+    fig.suptitle(f"{title}  [{status}, {n_it} iterations]".strip())
+    return fig
