@@ -89,9 +89,10 @@ class IBVS:
 
     Args:
         features: the feature set, holding the controller's (nominal) camera model.
-        uv_star: (N, 2) pixels of the target in the reference image.
-        depth_star: (N,) depths of the points at the reference pose, in the nominal
-            model's convention (``features.camera.depth``).
+        uv_star: (N, 2) pixels of the target in the reference image, or (B, N, 2): one
+            reference per run of a batch.
+        depth_star: (N,) or (B, N) depths of the points at the reference pose, in the
+            nominal model's convention (``features.camera.depth``).
         gain: lambda > 0, or an ``AdaptiveGain``.
         interaction: L_hat at the "current" features, at the "desired" ones, or the
             "mean" of both matrices.
@@ -112,7 +113,7 @@ class IBVS:
     depth: DepthMode = "true"
     s_star: FloatArray = field(init=False, repr=False)
     L_star: FloatArray = field(init=False, repr=False)
-    _spread_star: float = field(init=False, repr=False)
+    _spread_star: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         choice("interaction", self.interaction, INTERACTION_MODES)
@@ -121,7 +122,7 @@ class IBVS:
             self.gain = finite_scalar("gain", self.gain, positive=True)
         self.uv_star = float_array("uv_star", self.uv_star, (-1, 2))
         self.depth_star = float_array("depth_star", self.depth_star, (-1,))
-        if self.uv_star.shape[:-1] != self.depth_star.shape:
+        if self.uv_star.ndim not in (2, 3) or self.uv_star.shape[:-1] != self.depth_star.shape:
             raise ValueError(
                 f"uv_star {self.uv_star.shape} and depth_star {self.depth_star.shape} disagree"
             )
@@ -129,38 +130,51 @@ class IBVS:
         self.L_star = self.features.interaction(self.uv_star, self.depth_star)
         self._spread_star = _apparent_size(self.features.camera, self.uv_star)
 
-    def depth_estimate(self, uv: Pixels, true_depth: FloatArray | None = None) -> FloatArray:
+    def _reference(self, name: str, runs: np.ndarray | None) -> FloatArray:
+        """A reference quantity, restricted to the batch rows ``runs`` if it is per run."""
+        value = getattr(self, name)
+        per_run = self.uv_star.ndim == 3
+        return value[runs] if per_run and runs is not None else value
+
+    def depth_estimate(
+        self, uv: Pixels, true_depth: FloatArray | None = None, runs: np.ndarray | None = None
+    ) -> FloatArray:
         """The depths the controller uses at the current image (..., N)."""
         if self.depth == "true":
             if true_depth is None:
                 raise ValueError("depth='true' needs the true depths at every step")
             return float_array("true_depth", true_depth, (-1,))
+        depth_star = self._reference("depth_star", runs)
         if self.depth == "desired":
-            return np.broadcast_to(self.depth_star, uv.shape[:-1])
-        scale = self._spread_star / _apparent_size(self.features.camera, uv)
-        return self.depth_star * scale[..., None]
+            return np.broadcast_to(depth_star, uv.shape[:-1])
+        scale = self._reference("_spread_star", runs) / _apparent_size(self.features.camera, uv)
+        return depth_star * scale[..., None]
 
-    def twist(self, uv: Pixels, true_depth: FloatArray | None = None) -> tuple[Twist, FloatArray]:
+    def twist(
+        self, uv: Pixels, true_depth: FloatArray | None = None, runs: np.ndarray | None = None
+    ) -> tuple[Twist, FloatArray]:
         """Camera velocity for the current image points.
 
         Args:
             uv: (..., N, 2) current pixels, in the order of ``uv_star``; must be finite
                 (a point that left the model's domain cannot be servoed on).
             true_depth: (..., N) true depths, required when ``depth == "true"``.
+            runs: with per-run references, the indices of the runs that ``uv`` holds.
 
         Returns:
             twist: (..., 6) camera velocity (v, omega), camera frame.
             error: (..., k) feature error s - s*.
         """
-        uv = float_array("uv", uv, self.uv_star.shape)
+        uv = float_array("uv", uv, self.uv_star.shape[-2:])
         s = self.features.value(uv)
-        e = self.features.error(s, self.s_star)
+        e = self.features.error(s, self._reference("s_star", runs))
+        L_star = self._reference("L_star", runs)
         if self.interaction == "desired":
-            L = np.broadcast_to(self.L_star, e.shape + (6,))
+            L = np.broadcast_to(L_star, e.shape + (6,))
         else:
-            L = self.features.interaction(uv, self.depth_estimate(uv, true_depth))
+            L = self.features.interaction(uv, self.depth_estimate(uv, true_depth, runs))
             if self.interaction == "mean":
-                L = 0.5 * (L + self.L_star)
+                L = 0.5 * (L + L_star)
         lam = self.gain(e) if isinstance(self.gain, AdaptiveGain) else self.gain
         v = -np.asarray(lam)[..., None] * np.einsum("...ij,...j->...i", np.linalg.pinv(L), e)
         return v, e

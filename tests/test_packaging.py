@@ -57,7 +57,7 @@ def test_wheel_holds_one_namespace(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == {"vsgym"}, tops
-    for sub in ("controllers", "envs", "training"):
+    for sub in ("commands", "controllers", "envs", "training"):
         assert f"vsgym/{sub}/__init__.py" in names
     assert "vsgym/py.typed" in names
 

@@ -72,8 +72,10 @@ class FreeCamera:
 class Controller(Protocol):
     """What ``run_servo`` needs: a twist from the current image points."""
 
-    def twist(self, uv: Pixels, true_depth: FloatArray | None = None) -> tuple[Twist, FloatArray]:
-        """(B, N, 2) pixels -> (B, 6) camera twist and (B, k) feature error."""
+    def twist(
+        self, uv: Pixels, true_depth: FloatArray | None = None, runs: np.ndarray | None = None
+    ) -> tuple[Twist, FloatArray]:
+        """(B', N, 2) pixels of the runs ``runs`` -> (B', 6) camera twists, (B', k) errors."""
         ...
 
 
@@ -142,7 +144,8 @@ def run_servo(
         camera: the true camera (the controller may hold a different nominal one).
         target: the observed point set.
         start_poses: (B, 4, 4) or (4, 4) initial camera poses T_tc.
-        desired_pose: (4, 4) goal pose T_tc; default ``target.desired_pose``.
+        desired_pose: (4, 4) goal pose T_tc, or (B, 4, 4) one per run; default
+            ``target.desired_pose``.
         max_iter: iteration limit.
         dt: duration of one control iteration (the twist is applied for dt).
         pixel_noise: std of the Gaussian noise added to the measured pixels.
@@ -153,19 +156,16 @@ def run_servo(
         max_speed: twist norm above which a run has diverged.
         record: keep per-iteration trajectories (memory grows with B * max_iter).
     """
+    sim = FreeCamera(start_poses)
+    B, N = sim.n_runs, target.n_points
     max_iter = positive_int("max_iter", max_iter)
     dt = finite_scalar("dt", dt, positive=True)
     pixel_noise = finite_scalar("pixel_noise", pixel_noise, nonneg=True)
     if pixel_noise > 0 and not isinstance(rng, np.random.Generator):
         raise TypeError("pixel_noise > 0 needs rng, a numpy.random.Generator")
-    goal = (
-        target.desired_pose
-        if desired_pose is None
-        else float_array("desired_pose", desired_pose, (4, 4))
-    )
+    goal = target.desired_pose if desired_pose is None else desired_pose
+    goal = np.broadcast_to(float_array("desired_pose", goal, (4, 4)), (B, 4, 4))
 
-    sim = FreeCamera(start_poses)
-    B, N = sim.n_runs, target.n_points
     status = np.full(B, "max_iter", dtype=object)
     iterations = np.zeros(B, dtype=int)
     active = np.ones(B, dtype=bool)
@@ -176,7 +176,7 @@ def run_servo(
         ids = np.flatnonzero(alive)
         X = sim.points_in_camera(target.points, alive)
         uv, valid = camera.project(X)
-        t_err, r_err = pose_error(sim.poses[alive], goal)
+        t_err, r_err = pose_error(sim.poses[alive], goal[alive])
         if record:
             frame = np.full((B, N, 2), np.nan)
             frame[alive] = uv
@@ -196,11 +196,11 @@ def run_servo(
 
         if pixel_noise > 0:
             uv = uv + rng.normal(0.0, pixel_noise, size=uv.shape)
-        twist, err = controller.twist(uv, camera.depth(X))
+        ids = np.flatnonzero(active)
+        twist, err = controller.twist(uv, camera.depth(X), ids)
         speed = np.linalg.norm(twist, axis=-1)
         bad = ~np.isfinite(speed) | (speed > max_speed)
         stalled = ~bad & (speed < stall_speed)
-        ids = np.flatnonzero(active)
         if record:
             tw = np.full((B, 6), np.nan)
             tw[ids] = twist

@@ -22,7 +22,7 @@ class ConstantController:
     def __init__(self, twist):
         self.value = np.asarray(twist, dtype=float)
 
-    def twist(self, uv, true_depth=None):
+    def twist(self, uv, true_depth=None, runs=None):
         return np.broadcast_to(self.value, uv.shape[:-2] + (6,)).copy(), uv.reshape(len(uv), -1)
 
 
@@ -100,3 +100,23 @@ def test_random_start_poses():
     assert CAM.visible(X).all()
     with pytest.raises(ValueError, match="no start pose"):
         random_start_poses(np.random.default_rng(0), tgt, CAM, 1, min_depth=5.0, max_tries=50)
+
+
+def test_per_run_goals_and_references():
+    """Each run of a batch may have its own desired pose and reference image."""
+    tgt = get_target("square")
+    rng = np.random.default_rng(11)
+    goals = random_start_poses(rng, tgt, CAM, 5, translation_std=0.05)
+    starts = np.stack(
+        [g @ pose_from_rotvec([0.02, -0.03, 0.2], [0.03, 0.02, -0.05]) for g in goals]
+    )
+    X = transform_points(invert(goals), tgt.points)
+    uv_star, _ = CAM.project(X)
+    batch_ctrl = IBVS(make_features("points", CAM), uv_star, CAM.depth(X))
+    batch = run_servo(batch_ctrl, CAM, tgt, starts, desired_pose=goals)
+    assert batch.converged.all()
+    for b in range(5):
+        one_ctrl = IBVS(make_features("points", CAM), uv_star[b], CAM.depth(X[b]))
+        one = run_servo(one_ctrl, CAM, tgt, starts[b], desired_pose=goals[b])
+        assert one.iterations[0] == batch.iterations[b]
+        np.testing.assert_allclose(one.final_poses[0], batch.final_poses[b], atol=1e-12)

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``vsgym`` command line, one module each."""
