@@ -5,6 +5,8 @@ Pure numpy: this package never imports pybullet, gymnasium or torch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from vsgym._checks import choice
 from vsgym.cameras import Camera
 from vsgym.controllers.ibvs import DEPTH_MODES, IBVS, INTERACTION_MODES, AdaptiveGain, FeatureSet
@@ -13,6 +15,8 @@ from vsgym.controllers.points import (
     point_interaction,
     unified_point_interaction,
 )
+from vsgym.controllers.sphere import SphereFeatures, make_sphere_features, select_triangles
+from vsgym.targets import Target
 
 __all__ = [
     "AdaptiveGain",
@@ -22,16 +26,40 @@ __all__ = [
     "IBVS",
     "INTERACTION_MODES",
     "PointFeatures",
+    "SphereFeatures",
+    "make_sphere_features",
+    "select_triangles",
     "make_features",
     "point_interaction",
     "unified_point_interaction",
 ]
 
-FEATURE_SETS: dict[str, type] = {"points": PointFeatures}
-"""Feature sets by the name the CLI and the studies use."""
+
+def _sphere(translation: str, triangles: str):
+    def factory(camera: Camera, target: Target | None) -> FeatureSet:
+        if target is None:
+            raise ValueError(f"features {translation!r} need the target to choose triangles")
+        return make_sphere_features(camera, target.points, translation, triangles)
+
+    return factory
 
 
-def make_features(name: str, camera: Camera) -> FeatureSet:
-    """The feature set ``name`` (a key of ``FEATURE_SETS``) for the nominal ``camera``."""
+FEATURE_SETS: dict[str, Callable[[Camera, Target | None], FeatureSet]] = {
+    "points": lambda camera, target: PointFeatures(camera),
+    "sdelta": _sphere("sdelta", "selected"),
+    "sdelta-all": _sphere("sdelta", "all"),
+    "it": _sphere("it", "selected"),
+    "it-all": _sphere("it", "all"),
+}
+"""Feature-set factories ``(camera, target) -> FeatureSet`` by the name the CLI and
+studies use: image points; s_delta and I_t sphere features (Tahri 2010) on the paper's
+4 selected triangles or on all triangles, plus centroid and orientation."""
+
+
+def make_features(name: str, camera: Camera, target: Target | None = None) -> FeatureSet:
+    """The feature set ``name`` (a key of ``FEATURE_SETS``) for the nominal ``camera``.
+
+    ``target`` is needed by the sphere features, which choose triangles of its points.
+    """
     choice("features", name, tuple(FEATURE_SETS))
-    return FEATURE_SETS[name](camera)
+    return FEATURE_SETS[name](camera, target)

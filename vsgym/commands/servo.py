@@ -78,7 +78,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     uv_star, _ = camera.project(X_star)
     gain = _parse_adaptive(args.adaptive_gain) if args.adaptive_gain else args.gain
     controller = IBVS(
-        make_features(args.features, model),
+        make_features(args.features, model, target),
         uv_star,
         model.depth(X_star),
         gain=gain,
@@ -115,7 +115,8 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         "wall_time_s": elapsed,
     }
     print(
-        f"{args.features} IBVS on '{args.target}' ({args.camera} camera), seed {args.seed}: "
+        f"{args.features} features, IBVS on '{args.target}' ({args.camera} camera), "
+        f"seed {args.seed}: "
         f"{summary['status']} after {summary['iterations']} iterations\n"
         f"  start error: {t_init * 1e3:.1f} mm, {np.rad2deg(r_init):.2f} deg\n"
         f"  final error: {summary['final_translation_error_m'] * 1e3:.4f} mm, "

@@ -1,0 +1,303 @@
+"""Decoupled features on the unit sphere (Tahri, Mezouar, Chaumette, Corke, T-RO 2010).
+
+Image points are lifted onto the unit sphere with the controller's camera model (any
+camera of the unified model, the pinhole included). Translation is controlled by
+rotation invariants of triangles of points, s_delta = 1/sqrt(Delta) (eq. 7, 33) or
+I_t = 1/sqrt(I_1) (eq. 5, 31), which scale like depth; rotation by the sphere centroid
+(x_sg, y_sg) and the mean orientation of the segments between points (eq. 34-35).
+
+Every interaction matrix is assembled by the chain rule from the spherical point's
+interaction matrix (eq. 9), L_Xs = [-(I - Xs Xs^T)/r, [Xs]_x], with r the point's
+range: L_f = sum_h df/dXs_h L_Xs_h. This is the same quantity as the paper's closed
+forms (eq. 10-21, 35) and holds for coplanar and non-coplanar sets alike; the tests
+check it against finite differences and against eq. (35).
+
+Sign convention as everywhere in the suite: ds/dt = L (v, omega), camera velocity in
+the camera frame, static target.
+
+A note on eq. (5): as printed, I_1 = m200 m020 - m200 m002 + m110^2 + m101^2 - m020 m002
++ m011^2 is not invariant to rotations (a sign was lost in the extraction); the
+rotation invariant that also gives the paper's approximation (31) is the sum of the
+principal 2x2 minors of the moment matrix M = sum_h Xs_h Xs_h^T,
+I_1 = m200 m020 + m200 m002 + m020 m002 - m110^2 - m101^2 - m011^2 >= 0, used here.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from vsgym._checks import choice, float_array
+from vsgym._types import FloatArray, Pixels, Points3, Rays
+from vsgym.cameras import Camera
+from vsgym.geometry import skew
+
+__all__ = [
+    "sphere_point_interaction",
+    "triangle_area",
+    "invariant_i1",
+    "select_triangles",
+    "SphereFeatures",
+    "wrap_angle",
+]
+
+TranslationFeature = Literal["sdelta", "it"]
+TRANSLATION_FEATURES: tuple[str, ...] = ("sdelta", "it")
+
+
+def wrap_angle(a: FloatArray) -> FloatArray:
+    """Angles wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def sphere_point_interaction(s: Rays, r: FloatArray) -> FloatArray:
+    """Interaction matrices of points on the unit sphere, Tahri 2010 eq. (9).
+
+    L_Xs = [-(1/r) (I3 - Xs Xs^T), [Xs]_x]
+
+    Args:
+        s: (..., N, 3) unit vectors Xs.
+        r: (..., N) ranges of the 3-D points (distance to the sphere centre), metres.
+
+    Returns:
+        (..., N, 3, 6): d Xs/dt = L (v, omega), camera velocity in the camera frame.
+    """
+    s = np.asarray(s, dtype=float)
+    r = np.asarray(r, dtype=float)
+    P = np.eye(3) - s[..., :, None] * s[..., None, :]
+    return np.concatenate([-P / r[..., None, None], skew(s)], axis=-1)
+
+
+def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Area Delta of the triangles of sphere points (eq. 7) and its gradient.
+
+    Args:
+        s: (..., N, 3) points on the sphere.
+        tri: (T, 3) vertex indices.
+
+    Returns:
+        delta: (..., T) areas.
+        grad: (..., T, 3, 3) d Delta / d Xs of the three vertices (vertex, coordinate).
+    """
+    p1, p2, p3 = (s[..., tri[:, k], :] for k in range(3))
+    a, b = p2 - p1, p3 - p1
+    h = np.cross(a, b)
+    norm = np.linalg.norm(h, axis=-1)
+    n = h / np.where(norm > 0, norm, 1.0)[..., None]  # a degenerate triangle has no normal
+    # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
+    g2 = 0.5 * np.cross(b, n)
+    g3 = 0.5 * np.cross(n, a)
+    return 0.5 * norm, np.stack([-(g2 + g3), g2, g3], axis=-2)
+
+
+def invariant_i1(s: Rays, subsets: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Rotation invariant I_1 (eq. 5, sign-corrected) of subsets of sphere points, and gradient.
+
+    I_1 = (tr(M)^2 - tr(M^2)) / 2 with M = sum_h Xs_h Xs_h^T over the subset: the sum of
+    the principal 2x2 minors of M, m200 m020 + m200 m002 + m020 m002 - m110^2 - m101^2 -
+    m011^2; dI_1/dXs_h = 2 Xs_h^T (tr(M) I - M).
+
+    Args:
+        s: (..., N, 3) points on the sphere.
+        subsets: (T, k) point indices of each subset (k >= 3).
+
+    Returns:
+        i1: (..., T); grad: (..., T, k, 3).
+    """
+    p = s[..., subsets, :]  # (..., T, k, 3)
+    M = np.einsum("...ki,...kj->...ij", p, p)
+    tr = np.trace(M, axis1=-2, axis2=-1)
+    i1 = 0.5 * (tr**2 - np.sum(M * M, axis=(-2, -1)))
+    A = tr[..., None, None] * np.eye(3) - M
+    return i1, 2.0 * np.einsum("...ki,...ij->...kj", p, A)
+
+
+def select_triangles(points: Points3, n: int = 4) -> tuple[tuple[int, int, int], ...]:
+    """The paper's choice of ``n`` triangles among a point set (Tahri 2010, section IV-C).
+
+    The triangles' centroids must not be collinear and lie as far apart as possible:
+    among the sets of ``n`` non-degenerate triangles whose centroids span a plane, the
+    one whose smallest pairwise centroid distance is largest (ties: largest sum of
+    distances). Computed once on the target's points (any frame: distances are
+    invariant), so every run of a study uses the same features.
+
+    Args:
+        points: (N, 3) points, N >= 4 (3-D model or unit rays of a reference view).
+        n: number of triangles.
+    """
+    pts = float_array("points", points, (-1, 3))
+    if pts.ndim != 2 or len(pts) < 4:
+        raise ValueError(f"select_triangles needs (N, 3) points with N >= 4, got {pts.shape}")
+    tris = list(itertools.combinations(range(len(pts)), 3))
+    size = np.ptp(pts, axis=0).max()
+    area = np.array(
+        [0.5 * np.linalg.norm(np.cross(pts[j] - pts[i], pts[k] - pts[i])) for i, j, k in tris]
+    )
+    tris = [t for t, a in zip(tris, area) if a > 1e-3 * size**2]
+    if len(tris) < n:
+        raise ValueError(f"only {len(tris)} non-degenerate triangles, {n} needed")
+    centroids = np.array([pts[list(t)].mean(axis=0) for t in tris])
+    best, best_key = None, None
+    for combo in itertools.combinations(range(len(tris)), n):
+        c = centroids[list(combo)]
+        sv = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
+        if sv[1] <= 1e-2 * sv[0]:  # collinear centroids
+            continue
+        d = np.linalg.norm(c[:, None] - c[None], axis=-1)[np.triu_indices(n, 1)]
+        key = (round(float(d.min()), 12), float(d.sum()))
+        if best_key is None or key > best_key:
+            best, best_key = combo, key
+    if best is None:
+        raise ValueError("no set of triangles with non-collinear centroids")
+    return tuple(tris[i] for i in best)
+
+
+@dataclass(frozen=True)
+class SphereFeatures:
+    """The decoupled feature vector of Tahri 2010: translation invariants, centroid, orientation.
+
+    s = (f_1 .. f_T, x_sg, y_sg, theta) where f_t is s_delta = 1/sqrt(Delta) or
+    I_t = 1/sqrt(I_1) of triangle t, (x_sg, y_sg) the first two coordinates of the
+    sphere centroid and theta the mean orientation of the segments between all pairs
+    of points on the perspective plane (eq. 34). The error of theta is the mean of the
+    per-segment orientation errors, each wrapped to [-pi, pi), so that a segment
+    turning past +-pi never makes the error jump.
+
+    ``value`` returns the raw vector (f, x_sg, y_sg, theta_1 .. theta_M) with every
+    segment's orientation; ``error`` and ``interaction`` have T + 3 rows.
+
+    Args:
+        camera: the controller's (nominal) camera model, used to lift pixels.
+        triangles: the point triples of the translation features.
+        translation: "sdelta" or "it".
+        name: the feature set's name.
+    """
+
+    camera: Camera
+    triangles: tuple[tuple[int, int, int], ...]
+    translation: TranslationFeature = "sdelta"
+    name: str = "sdelta"
+    _tri: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        choice("translation", self.translation, TRANSLATION_FEATURES)
+        tri = np.asarray(self.triangles, dtype=int)
+        if tri.ndim != 2 or tri.shape[1] != 3 or len(tri) < 3:
+            raise ValueError(f"triangles must be >= 3 index triples, got {self.triangles!r}")
+        object.__setattr__(self, "_tri", tri)
+
+    @property
+    def n_points(self) -> int:
+        """Number of points the feature set expects (largest index + 1)."""
+        return int(self._tri.max()) + 1
+
+    def _lift(self, uv: Pixels) -> Rays:
+        uv = float_array("uv", uv, (-1, 2))
+        if uv.shape[-2] < self.n_points:
+            raise ValueError(f"uv has {uv.shape[-2]} points, the triangles need {self.n_points}")
+        s, valid = self.camera.lift(uv)
+        if not np.all(valid):
+            raise ValueError("uv contains pixels that are not rays of the camera model")
+        return s
+
+    def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
+        """Translation features (..., T) and their gradients (..., T, 3, 3)."""
+        if self.translation == "sdelta":
+            q, grad = triangle_area(s, self._tri)
+        else:
+            q, grad = invariant_i1(s, self._tri)
+        if np.any(q <= 0):
+            raise ValueError("a triangle of the feature set is degenerate in this view")
+        f = q**-0.5
+        return f, (-0.5 * q**-1.5)[..., None, None] * grad
+
+    def _segments(self, n: int) -> np.ndarray:
+        return np.array(list(itertools.combinations(range(n), 2)))
+
+    @staticmethod
+    def _orientation(s: Rays, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        """Segment orientations (..., M) on the perspective plane (eq. 34) and d theta/d Xs.
+
+        Returns the gradients as (..., M, 2, 3): with respect to both end points.
+        """
+        if np.any(s[..., 2] <= 0):
+            raise ValueError("the orientation feature needs every point in front (z_s > 0)")
+        m = s[..., :2] / s[..., 2:3]
+        d = m[..., seg[:, 1], :] - m[..., seg[:, 0], :]
+        theta = np.arctan2(d[..., 1], d[..., 0])
+        d2 = np.sum(d * d, axis=-1)
+        # d theta = (dx d(dy) - dy d(dx)) / d^2 ; dm/ds = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+        w = np.stack([-d[..., 1], d[..., 0]], axis=-1) / d2[..., None]  # (..., M, 2)
+
+        def dm_ds(k):
+            z = s[..., seg[:, k], 2]
+            mk = m[..., seg[:, k], :]
+            J = np.zeros(mk.shape[:-1] + (2, 3))
+            J[..., 0, 0] = J[..., 1, 1] = 1.0 / z
+            J[..., :, 2] = -mk / z[..., None]
+            return J
+
+        g_end = np.einsum("...a,...ab->...b", w, dm_ds(1))
+        g_start = -np.einsum("...a,...ab->...b", w, dm_ds(0))
+        return theta, np.stack([g_start, g_end], axis=-2)
+
+    def value(self, uv: Pixels) -> FloatArray:
+        """Raw features (..., T + 2 + M): translation invariants, centroid, segment angles."""
+        s = self._lift(uv)
+        f, _ = self._translation(s)
+        theta, _ = self._orientation(s, self._segments(s.shape[-2]))
+        centroid = s[..., :2].mean(axis=-2)
+        return np.concatenate([f, centroid, theta], axis=-1)
+
+    def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
+        """(..., T + 3) error: invariants and centroid differences, mean wrapped angle error."""
+        k = len(self._tri) + 2
+        angle = np.mean(wrap_angle(s[..., k:] - s_star[..., k:]), axis=-1, keepdims=True)
+        return np.concatenate([s[..., :k] - s_star[..., :k], angle], axis=-1)
+
+    def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
+        """(..., T + 3, 6) interaction matrix, with depths in the camera's convention."""
+        uv = float_array("uv", uv, (-1, 2))
+        depth = float_array("depth", depth, (-1,))
+        if np.any(depth <= 0):
+            raise ValueError("depth estimates must be > 0")
+        s = self._lift(uv)
+        r = np.linalg.norm(self.camera.ray_to_point(self.camera.normalize(uv), depth), axis=-1)
+        Ls = sphere_point_interaction(s, r)  # (..., N, 3, 6)
+        N = s.shape[-2]
+
+        _, g_tr = self._translation(s)  # (..., T, 3, 3)
+        L_tr = np.einsum("...tkc,...tkcj->...tj", g_tr, Ls[..., self._tri, :, :])
+        L_centroid = Ls[..., :, :2, :].mean(axis=-3)  # (..., 2, 6)
+        seg = self._segments(N)
+        _, g_th = self._orientation(s, seg)  # (..., M, 2, 3)
+        L_th = np.einsum("...mkc,...mkcj->...mj", g_th, Ls[..., seg, :, :]).mean(axis=-2)
+        return np.concatenate([L_tr, L_centroid, L_th[..., None, :]], axis=-2)
+
+
+def make_sphere_features(
+    camera: Camera,
+    points: Points3,
+    translation: TranslationFeature = "sdelta",
+    triangles: Literal["selected", "all"] = "selected",
+) -> SphereFeatures:
+    """Sphere features of the paper for a target's points.
+
+    Args:
+        camera: the controller's (nominal) camera model.
+        points: (N, 3) target points, N >= 4 (for the triangle selection).
+        translation: "sdelta" (1/sqrt(Delta)) or "it" (1/sqrt(I_1)).
+        triangles: "selected" (the paper's 4 triangles; all of them for 4 points) or
+            "all" (every triple of points).
+    """
+    choice("triangles", triangles, ("selected", "all"))
+    pts = float_array("points", points, (-1, 3))
+    if triangles == "all" or len(pts) == 4:
+        tris = tuple(itertools.combinations(range(len(pts)), 3))
+    else:
+        tris = select_triangles(pts, 4)
+    name = translation + ("-all" if triangles == "all" and len(pts) > 4 else "")
+    return SphereFeatures(camera, tris, translation, name)

@@ -1,0 +1,216 @@
+"""Sphere features of Tahri 2010: finite differences, rotation invariance, depth scaling."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vsgym.cameras import PinholeCamera, UnifiedCamera
+from vsgym.controllers import make_features
+from vsgym.controllers.finite_difference import interaction_error, numerical_interaction
+from vsgym.controllers.sphere import (
+    SphereFeatures,
+    invariant_i1,
+    make_sphere_features,
+    select_triangles,
+    sphere_point_interaction,
+    triangle_area,
+    wrap_angle,
+)
+from vsgym.geometry import invert, pose_from_rotvec, transform_points
+from vsgym.targets import get_target
+
+TOL = 1e-5
+CAMERAS = {
+    "pinhole": PinholeCamera(800, 400, 400, 800, 800),
+    "unified": UnifiedCamera(500, 300, 300, 600, 600, 1.71),
+}
+
+
+def views(target, n, seed, tilt=0.3):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        T = target.desired_pose @ pose_from_rotvec(
+            rng.uniform(-tilt, tilt, 3), rng.normal(0, 0.15, 3)
+        )
+        yield transform_points(invert(T), target.points)
+
+
+def unit(X):
+    return X / np.linalg.norm(X, axis=-1, keepdims=True)
+
+
+def test_sphere_point_interaction_eq9():
+    for X in views(get_target("tahri6"), 3, seed=0):
+        L = sphere_point_interaction(unit(X), np.linalg.norm(X, axis=1))
+        L_num = numerical_interaction(lambda Y: unit(Y).ravel(), X)
+        assert interaction_error(L.reshape(-1, 6), L_num) < TOL
+
+
+@pytest.mark.parametrize("target", ["square", "tahri6", "tahri4", "malis7"])
+def test_delta_and_i1_gradients(target):
+    tgt = get_target(target)
+    tri = np.array(list(itertools.combinations(range(tgt.n_points), 3)))
+    X = next(views(tgt, 1, seed=1))
+    r = np.linalg.norm(X, axis=1)
+    Ls = sphere_point_interaction(unit(X), r)
+    for fn in (triangle_area, invariant_i1):
+        q, grad = fn(unit(X), tri)
+        L = np.einsum("tkc,tkcj->tj", grad, Ls[tri])
+        L_num = numerical_interaction(lambda Y, fn=fn: fn(unit(Y), tri)[0], X)
+        assert interaction_error(L, L_num) < TOL
+        # rotation invariance: no rotational columns, same values after a rotation
+        np.testing.assert_allclose(L[:, 3:], 0, atol=1e-12)
+        R = Rotation.from_rotvec([0.4, -0.9, 1.3]).as_matrix()
+        np.testing.assert_allclose(fn(unit(X) @ R.T, tri)[0], q, rtol=1e-12)
+
+
+def test_printed_eq5_is_not_a_rotation_invariant():
+    """Eq. (5) as extracted changes under rotation; its sign-corrected form does not."""
+    X = unit(next(views(get_target("tahri6"), 1, seed=2)))
+
+    def printed(s):
+        m = lambda i, j, k: np.sum(s[:, 0] ** i * s[:, 1] ** j * s[:, 2] ** k)  # noqa: E731
+        return (
+            m(2, 0, 0) * m(0, 2, 0)
+            - m(2, 0, 0) * m(0, 0, 2)
+            + m(1, 1, 0) ** 2
+            + m(1, 0, 1) ** 2
+            - m(0, 2, 0) * m(0, 0, 2)
+            + m(0, 1, 1) ** 2
+        )
+
+    def corrected(s):
+        m = lambda i, j, k: np.sum(s[:, 0] ** i * s[:, 1] ** j * s[:, 2] ** k)  # noqa: E731
+        return (
+            m(2, 0, 0) * m(0, 2, 0)
+            + m(2, 0, 0) * m(0, 0, 2)
+            + m(0, 2, 0) * m(0, 0, 2)
+            - m(1, 1, 0) ** 2
+            - m(1, 0, 1) ** 2
+            - m(0, 1, 1) ** 2
+        )
+
+    R = Rotation.from_rotvec([0.3, 0.5, -0.2]).as_matrix()
+    assert abs(printed(X @ R.T) - printed(X)) > 1e-3
+    assert corrected(X @ R.T) == pytest.approx(corrected(X), rel=1e-12)
+    assert corrected(X) > 0
+    np.testing.assert_allclose(invariant_i1(X, np.arange(6)[None])[0][0], corrected(X), rtol=1e-12)
+
+
+@pytest.mark.parametrize("camera", CAMERAS, ids=list(CAMERAS))
+@pytest.mark.parametrize("name", ["sdelta", "sdelta-all", "it", "it-all"])
+@pytest.mark.parametrize("target", ["square", "tahri6", "tahri4"])
+def test_feature_set_interaction_matches_finite_differences(camera, name, target):
+    cam, tgt = CAMERAS[camera], get_target(target)
+    feats = make_features(name, cam, tgt)
+    for X in views(tgt, 3, seed=3):
+        uv, valid = cam.project(X)
+        assert valid.all()
+        L = feats.interaction(uv, cam.depth(X))
+        s0 = feats.value(uv)
+        # finite differences of the error (wrapped angles), relative to the current view
+        L_num = numerical_interaction(
+            lambda Y, s0=s0: feats.error(feats.value(cam.project(Y)[0]), s0), X
+        )
+        assert interaction_error(L, L_num) < TOL
+        n_tr = len(feats.triangles)
+        assert L.shape == (n_tr + 3, 6)
+        np.testing.assert_allclose(L[:n_tr, 3:], 0, atol=1e-10)  # translation decoupled
+
+
+def test_orientation_matches_eq35():
+    """Eq. (35) of the paper for one segment, against our chain-rule row."""
+    X = np.array([[0.1, -0.2, 1.1], [-0.3, 0.25, 0.9], [0.2, 0.3, 1.0], [0.0, 0.1, 1.2]])
+    cam = PinholeCamera(800, 400, 400, 800, 800)
+    uv, _ = cam.project(X)
+    feats = SphereFeatures(cam, ((0, 1, 2), (0, 1, 3), (1, 2, 3)))
+    s = unit(X)
+    seg = np.array([[0, 1]])
+    theta, grad = feats._orientation(s, seg)
+    Ls = sphere_point_interaction(s, np.linalg.norm(X, axis=1))
+    L = np.einsum("mkc,mkcj->mj", grad, Ls[seg])[0]
+    (x1, y1), (x2, y2) = X[0, :2] / X[0, 2], X[1, :2] / X[1, 2]
+    Z1, Z2 = X[0, 2], X[1, 2]
+    d = np.hypot(x2 - x1, y2 - y1)
+    t = theta[0]
+    dz = 1 / Z2 - 1 / Z1
+    eq35 = [
+        np.sin(t) / d * dz,
+        -np.cos(t) / d * dz,
+        (x2 * y1 - x1 * y2) / d**2 * dz,
+        (x1 * y1 * y2 + x2 * y1 * y2 - x2 * y1**2 - x1 * y2**2) / d**2,
+        (x1 * y1 * x2 + x1 * x2 * y2 - y2 * x1**2 - y1 * x2**2) / d**2,
+        -1.0,
+    ]
+    np.testing.assert_allclose(L, eq35, atol=1e-12)
+
+
+@pytest.mark.parametrize("translation", ["sdelta", "it"])
+def test_translation_features_scale_like_depth(translation):
+    """Section III-A: s_delta and I_t ~ Z for a target far along the optical axis."""
+    pts = get_target("square").points - [0, 0, 1.0]  # centred square
+    feats = make_sphere_features(CAMERAS["pinhole"], get_target("square").points, translation)
+    for Z in (2.0, 4.0, 8.0):
+        X1, X2 = pts + [0, 0, Z], pts + [0, 0, 2 * Z]
+        f1 = feats.value(CAMERAS["pinhole"].project(X1)[0])[:4]
+        f2 = feats.value(CAMERAS["pinhole"].project(X2)[0])[:4]
+        # the approximation's error is of the order (size / Z)^2
+        np.testing.assert_allclose(f2 / f1, 2.0, rtol=(0.6 / Z) ** 2)
+
+
+def test_rotation_leaves_translation_features_unchanged():
+    cam = CAMERAS["unified"]
+    tgt = get_target("tahri6")
+    feats = make_features("sdelta", cam, tgt)
+    X = next(views(tgt, 1, seed=5))
+    R = Rotation.from_rotvec([0.2, -0.1, 2.5]).as_matrix()
+    f0 = feats.value(cam.project(X)[0])[:4]
+    f1 = feats.value(cam.project(X @ R.T)[0])[:4]
+    np.testing.assert_allclose(f1, f0, rtol=1e-11)
+
+
+def test_angle_error_is_wrapped():
+    cam = CAMERAS["pinhole"]
+    tgt = get_target("square")
+    feats = make_features("sdelta", cam, tgt)
+    X = transform_points(invert(tgt.desired_pose), tgt.points)
+    uv, _ = cam.project(X)
+    s_star = feats.value(uv)
+    for angle in (0.3, 3.0, -3.0, np.pi - 1e-3):
+        R = Rotation.from_rotvec([0, 0, angle]).as_matrix()
+        e = feats.error(feats.value(cam.project(X @ R.T)[0]), s_star)
+        # the image turns by +angle about z: every segment turns by +angle
+        assert e[-1] == pytest.approx(wrap_angle(angle), abs=1e-9)
+    assert wrap_angle(np.pi) == pytest.approx(-np.pi)
+
+
+def test_triangle_selection():
+    tris = select_triangles(get_target("tahri6").points)
+    assert len(tris) == 4 and len(set(tris)) == 4
+    c = np.array([get_target("tahri6").points[list(t)].mean(0) for t in tris])
+    assert np.linalg.svd(c - c.mean(0), compute_uv=False)[1] > 0.05
+    # deterministic and invariant to a rigid motion of the points
+    T = pose_from_rotvec([0.3, 0.2, 1.0], [1, 2, 3])
+    assert select_triangles(transform_points(T, get_target("tahri6").points)) == tris
+    assert len(make_sphere_features(CAMERAS["pinhole"], get_target("square").points).triangles) == 4
+    assert (
+        len(make_features("sdelta-all", CAMERAS["pinhole"], get_target("tahri6")).triangles) == 20
+    )
+
+
+def test_bad_inputs():
+    cam = CAMERAS["pinhole"]
+    with pytest.raises(ValueError, match="need the target"):
+        make_features("sdelta", cam)
+    with pytest.raises(ValueError, match="translation must be one of"):
+        SphereFeatures(cam, ((0, 1, 2), (0, 1, 3), (1, 2, 3)), translation="area")
+    with pytest.raises(ValueError, match="N >= 4"):
+        select_triangles(np.eye(3))
+    feats = make_features("sdelta", cam, get_target("square"))
+    with pytest.raises(ValueError, match="the triangles need 4"):
+        feats.value(np.zeros((3, 2)))
+    repeated = np.array([[100.0, 400], [100, 400], [300, 400], [400, 300]])
+    with pytest.raises(ValueError, match="degenerate"):
+        feats.value(repeated)
