@@ -39,7 +39,7 @@ def _sphere(translation: str, triangles: str):
     def factory(camera: Camera, target: Target | None) -> FeatureSet:
         if target is None:
             raise ValueError(f"features {translation!r} need the target to choose triangles")
-        return make_sphere_features(camera, target.points, translation, triangles)
+        return make_sphere_features(camera, target, translation, triangles)
 
     return factory
 

@@ -8,6 +8,7 @@ estimated from the apparent size of the target.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -130,6 +131,14 @@ class IBVS:
         self.L_star = self.features.interaction(self.uv_star, self.depth_star)
         self._spread_star = _apparent_size(self.features.camera, self.uv_star)
 
+    def for_runs(self, runs) -> IBVS:
+        """The same controller restricted to some runs of its per-run references."""
+        if self.uv_star.ndim != 3:
+            return self
+        return dataclasses.replace(
+            self, uv_star=self.uv_star[runs], depth_star=self.depth_star[runs]
+        )
+
     def _reference(self, name: str, runs: np.ndarray | None) -> FloatArray:
         """A reference quantity, restricted to the batch rows ``runs`` if it is per run."""
         value = getattr(self, name)
@@ -175,6 +184,18 @@ class IBVS:
             L = self.features.interaction(uv, self.depth_estimate(uv, true_depth, runs))
             if self.interaction == "mean":
                 L = 0.5 * (L + L_star)
-        lam = self.gain(e) if isinstance(self.gain, AdaptiveGain) else self.gain
-        v = -np.asarray(lam)[..., None] * np.einsum("...ij,...j->...i", np.linalg.pinv(L), e)
-        return v, e
+        lam = (
+            self.gain(e)
+            if isinstance(self.gain, AdaptiveGain)
+            else np.full(e.shape[:-1], self.gain)
+        )
+        # a degenerate view (NaN features) gives a NaN twist for its run only
+        ok = np.all(np.isfinite(L), axis=(-2, -1)) & np.all(np.isfinite(e), axis=-1)
+        v = np.full(e.shape[:-1] + (6,), np.nan)
+        Lf, ef = L.reshape(-1, *L.shape[-2:]), e.reshape(-1, e.shape[-1])
+        okf = ok.reshape(-1)
+        vf = v.reshape(-1, 6)
+        vf[okf] = -lam.reshape(-1)[okf, None] * np.einsum(
+            "bij,bj->bi", np.linalg.pinv(Lf[okf]), ef[okf]
+        )
+        return vf.reshape(v.shape), e

@@ -33,7 +33,8 @@ import numpy as np
 from vsgym._checks import choice, float_array
 from vsgym._types import FloatArray, Pixels, Points3, Rays
 from vsgym.cameras import Camera
-from vsgym.geometry import skew
+from vsgym.geometry import invert, skew, transform_points
+from vsgym.targets import Target
 
 __all__ = [
     "sphere_point_interaction",
@@ -115,44 +116,58 @@ def invariant_i1(s: Rays, subsets: np.ndarray) -> tuple[FloatArray, FloatArray]:
     return i1, 2.0 * np.einsum("...ki,...ij->...kj", p, A)
 
 
-def select_triangles(points: Points3, n: int = 4) -> tuple[tuple[int, int, int], ...]:
+def _translation_invariants(
+    s: Rays, tri: np.ndarray, translation: str
+) -> tuple[FloatArray, FloatArray]:
+    """s_delta or I_t of the triangles (..., T) and their gradients (..., T, 3, 3)."""
+    q, grad = triangle_area(s, tri) if translation == "sdelta" else invariant_i1(s, tri)
+    q = np.where(q > 0, q, np.nan)  # degenerate triangle: NaN for this view only
+    return q**-0.5, (-0.5 * q**-1.5)[..., None, None] * grad
+
+
+def select_triangles(
+    X_ref: Points3, n: int = 4, translation: str = "sdelta"
+) -> tuple[tuple[int, int, int], ...]:
     """The paper's choice of ``n`` triangles among a point set (Tahri 2010, section IV-C).
 
-    The triangles' centroids must not be collinear and lie as far apart as possible:
-    among the sets of ``n`` non-degenerate triangles whose centroids span a plane, the
-    one whose smallest pairwise centroid distance is largest (ties: largest sum of
-    distances). Computed once on the target's points (any frame: distances are
-    invariant), so every run of a study uses the same features.
+    The paper picks triangles whose centroids are not collinear and lie far apart "to
+    allow a good conditioning of the interaction matrix"; this takes that aim directly:
+    among the sets of ``n`` triangles whose centroids are not collinear, the one whose
+    translational interaction matrix (n x 3) at the reference view has the largest
+    ratio of smallest to largest singular value. The choice is invariant to camera
+    rotations (they only rotate that matrix, eq. 28) and made once, so every run of a
+    study uses the same features.
 
     Args:
-        points: (N, 3) points, N >= 4 (3-D model or unit rays of a reference view).
+        X_ref: (N, 3) camera-frame points at a reference view, N >= 4.
         n: number of triangles.
+        translation: the invariant, "sdelta" or "it".
     """
-    pts = float_array("points", points, (-1, 3))
-    if pts.ndim != 2 or len(pts) < 4:
-        raise ValueError(f"select_triangles needs (N, 3) points with N >= 4, got {pts.shape}")
-    tris = list(itertools.combinations(range(len(pts)), 3))
-    size = np.ptp(pts, axis=0).max()
-    area = np.array(
-        [0.5 * np.linalg.norm(np.cross(pts[j] - pts[i], pts[k] - pts[i])) for i, j, k in tris]
-    )
-    tris = [t for t, a in zip(tris, area) if a > 1e-3 * size**2]
-    if len(tris) < n:
-        raise ValueError(f"only {len(tris)} non-degenerate triangles, {n} needed")
-    centroids = np.array([pts[list(t)].mean(axis=0) for t in tris])
-    best, best_key = None, None
-    for combo in itertools.combinations(range(len(tris)), n):
-        c = centroids[list(combo)]
-        sv = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
-        if sv[1] <= 1e-2 * sv[0]:  # collinear centroids
+    X = float_array("X_ref", X_ref, (-1, 3))
+    if X.ndim != 2 or len(X) < 4:
+        raise ValueError(f"select_triangles needs (N, 3) points with N >= 4, got {X.shape}")
+    choice("translation", translation, TRANSLATION_FEATURES)
+    r = np.linalg.norm(X, axis=1)
+    s = X / r[:, None]
+    tri = np.array(list(itertools.combinations(range(len(X)), 3)))
+    f, grad = _translation_invariants(s, tri, translation)
+    Lv = np.einsum("tkc,tkcj->tj", grad, sphere_point_interaction(s, r)[tri])[:, :3]
+    centroids = s[tri].mean(axis=1)
+    best, best_ratio = None, -1.0
+    for combo in itertools.combinations(range(len(tri)), n):
+        idx = list(combo)
+        if not np.all(np.isfinite(f[idx])):
             continue
-        d = np.linalg.norm(c[:, None] - c[None], axis=-1)[np.triu_indices(n, 1)]
-        key = (round(float(d.min()), 12), float(d.sum()))
-        if best_key is None or key > best_key:
-            best, best_key = combo, key
+        c = centroids[idx]
+        sv_c = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
+        if sv_c[1] <= 1e-2 * sv_c[0]:  # collinear centroids
+            continue
+        sv = np.linalg.svd(Lv[idx], compute_uv=False)
+        if sv[-1] / sv[0] > best_ratio:
+            best, best_ratio = combo, sv[-1] / sv[0]
     if best is None:
-        raise ValueError("no set of triangles with non-collinear centroids")
-    return tuple(tris[i] for i in best)
+        raise ValueError("no set of non-degenerate triangles with non-collinear centroids")
+    return tuple(tuple(int(v) for v in tri[i]) for i in best)
 
 
 @dataclass(frozen=True)
@@ -168,6 +183,10 @@ class SphereFeatures:
 
     ``value`` returns the raw vector (f, x_sg, y_sg, theta_1 .. theta_M) with every
     segment's orientation; ``error`` and ``interaction`` have T + 3 rows.
+
+    A view in which a triangle is degenerate, or a point lies behind the perspective
+    plane of the orientation feature (z_s <= 0), gets NaN features: in a batch only
+    that run is affected, and ``run_servo`` ends it as diverged (singularity).
 
     Args:
         camera: the controller's (nominal) camera model, used to lift pixels.
@@ -204,15 +223,7 @@ class SphereFeatures:
         return s
 
     def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
-        """Translation features (..., T) and their gradients (..., T, 3, 3)."""
-        if self.translation == "sdelta":
-            q, grad = triangle_area(s, self._tri)
-        else:
-            q, grad = invariant_i1(s, self._tri)
-        if np.any(q <= 0):
-            raise ValueError("a triangle of the feature set is degenerate in this view")
-        f = q**-0.5
-        return f, (-0.5 * q**-1.5)[..., None, None] * grad
+        return _translation_invariants(s, self._tri, self.translation)
 
     def _segments(self, n: int) -> np.ndarray:
         return np.array(list(itertools.combinations(range(n), 2)))
@@ -223,17 +234,18 @@ class SphereFeatures:
 
         Returns the gradients as (..., M, 2, 3): with respect to both end points.
         """
-        if np.any(s[..., 2] <= 0):
-            raise ValueError("the orientation feature needs every point in front (z_s > 0)")
-        m = s[..., :2] / s[..., 2:3]
+        z = np.where(s[..., 2:3] > 0, s[..., 2:3], np.nan)  # behind the perspective plane
+        m = s[..., :2] / z
+        z_all = z[..., 0]
         d = m[..., seg[:, 1], :] - m[..., seg[:, 0], :]
         theta = np.arctan2(d[..., 1], d[..., 0])
         d2 = np.sum(d * d, axis=-1)
+        d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
         # d theta = (dx d(dy) - dy d(dx)) / d^2 ; dm/ds = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
         w = np.stack([-d[..., 1], d[..., 0]], axis=-1) / d2[..., None]  # (..., M, 2)
 
         def dm_ds(k):
-            z = s[..., seg[:, k], 2]
+            z = z_all[..., seg[:, k]]
             mk = m[..., seg[:, k], :]
             J = np.zeros(mk.shape[:-1] + (2, 3))
             J[..., 0, 0] = J[..., 1, 1] = 1.0 / z
@@ -280,24 +292,28 @@ class SphereFeatures:
 
 def make_sphere_features(
     camera: Camera,
-    points: Points3,
+    target: Target,
     translation: TranslationFeature = "sdelta",
     triangles: Literal["selected", "all"] = "selected",
 ) -> SphereFeatures:
-    """Sphere features of the paper for a target's points.
+    """Sphere features of the paper for a target.
 
     Args:
         camera: the controller's (nominal) camera model.
-        points: (N, 3) target points, N >= 4 (for the triangle selection).
+        target: the point set (N >= 4); the selection uses its view from its
+            ``desired_pose``.
         translation: "sdelta" (1/sqrt(Delta)) or "it" (1/sqrt(I_1)).
         triangles: "selected" (the paper's 4 triangles; all of them for 4 points) or
             "all" (every triple of points).
     """
     choice("triangles", triangles, ("selected", "all"))
-    pts = float_array("points", points, (-1, 3))
-    if triangles == "all" or len(pts) == 4:
-        tris = tuple(itertools.combinations(range(len(pts)), 3))
+    n = target.n_points
+    if n < 4:
+        raise ValueError(f"sphere features need >= 4 points, target {target.name!r} has {n}")
+    if triangles == "all" or n == 4:
+        tris = tuple(itertools.combinations(range(n), 3))
     else:
-        tris = select_triangles(pts, 4)
-    name = translation + ("-all" if triangles == "all" and len(pts) > 4 else "")
+        X_ref = transform_points(invert(target.desired_pose), target.points)
+        tris = select_triangles(X_ref, 4, translation)
+    name = translation + ("-all" if triangles == "all" and n > 4 else "")
     return SphereFeatures(camera, tris, translation, name)

@@ -78,3 +78,37 @@ def test_bad_arguments_exit_2_with_a_message(argv, message, capsys):
         main(argv)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_study_convergence_writes_json_and_figure(tmp_path, capsys):
+    js, out = tmp_path / "c.json", tmp_path / "fig"
+    argv = [
+        "study",
+        "convergence",
+        "--target",
+        "square",
+        "--features",
+        "sdelta,points",
+        "--runs",
+        "30",
+        "--seed",
+        "1",
+        "--json",
+        str(js),
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "perfect data" in printed and "paper" in printed and "local minimum" in printed
+    data = json.loads(js.read_text())
+    assert data["runs"] == 30 and data["target"] == "square" and data["noisy"] is False
+    assert set(data["rates"]) == {"sdelta", "points"}
+    assert set(data["failures"]["points"]) == {"local_minimum", "diverged", "max_iter"}
+    assert (out / "convergence.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_study_convergence_rejects_unknown_features(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "convergence", "--features", "sdelta,lines", "--runs", "5"])
+    assert exc.value.code == 2 and "unknown feature set 'lines'" in capsys.readouterr().err

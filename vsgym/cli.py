@@ -19,7 +19,7 @@ from vsgym import __version__
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
 COMMANDS: tuple[str, ...] = ("vsgym.commands.servo",)
-STUDIES: tuple[str, ...] = ()
+STUDIES: tuple[str, ...] = ("vsgym.commands.convergence",)
 EXPERIMENTS: tuple[str, ...] = ()
 
 

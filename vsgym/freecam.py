@@ -126,6 +126,7 @@ def run_servo(
     tol_translation: float = 1e-3,
     tol_rotation: float = np.deg2rad(0.1),
     stall_speed: float = 1e-7,
+    stall_window: int = 100,
     max_speed: float = 1e3,
     record: bool = True,
 ) -> ServoResult:
@@ -135,7 +136,9 @@ def run_servo(
     noise of std ``pixel_noise``), the controller returns a twist, and the camera
     executes it for ``dt``. A run ends when the camera is within ``tol_translation``
     (m) and ``tol_rotation`` (rad) of ``desired_pose`` (converged); when the twist
-    norm falls below ``stall_speed`` away from it (local minimum); when a point
+    norm falls below ``stall_speed`` away from it, or the feature error has not
+    improved by 1 % in ``stall_window`` iterations while the camera is 100 tolerances
+    or more away (local minimum: the second test catches minima under noise); when a point
     leaves the camera model's domain or the twist is non-finite or above
     ``max_speed`` (diverged); or after ``max_iter`` iterations (max_iter).
 
@@ -153,6 +156,7 @@ def run_servo(
         tol_translation: convergence tolerance on the translation, metres.
         tol_rotation: convergence tolerance on the rotation angle, radians.
         stall_speed: twist norm under which a run away from the goal has stalled.
+        stall_window: iterations without progress of the error that make a stall.
         max_speed: twist norm above which a run has diverged.
         record: keep per-iteration trajectories (memory grows with B * max_iter).
     """
@@ -169,6 +173,9 @@ def run_servo(
     status = np.full(B, "max_iter", dtype=object)
     iterations = np.zeros(B, dtype=int)
     active = np.ones(B, dtype=bool)
+    best_error = np.full(B, np.inf)  # smallest feature-error norm so far
+    since_best = np.zeros(B, dtype=int)  # iterations since it last improved by 1 %
+    far = np.zeros(B, dtype=bool)
     uv_log, err_log, tw_log, pe_log = [], [], [], []
 
     for it in range(max_iter + 1):
@@ -185,6 +192,7 @@ def run_servo(
             pe[alive] = np.stack([t_err, r_err], -1)
             pe_log.append(pe)
         done = (t_err < tol_translation) & (r_err < tol_rotation)
+        far[ids] = (t_err > 100 * tol_translation) | (r_err > 100 * tol_rotation)
         lost = ~done & ~np.all(valid, axis=-1)
         status[ids[done]] = "converged"
         status[ids[lost]] = "diverged"
@@ -200,7 +208,12 @@ def run_servo(
         twist, err = controller.twist(uv, camera.depth(X), ids)
         speed = np.linalg.norm(twist, axis=-1)
         bad = ~np.isfinite(speed) | (speed > max_speed)
-        stalled = ~bad & (speed < stall_speed)
+        e_norm = np.linalg.norm(err, axis=-1)
+        better = e_norm < 0.99 * best_error[ids]
+        best_error[ids[better]] = e_norm[better]
+        since_best[ids] = np.where(better, 0, since_best[ids] + 1)
+        stuck = (since_best[ids] >= stall_window) & far[ids]
+        stalled = ~bad & ((speed < stall_speed) | stuck)
         if record:
             tw = np.full((B, 6), np.nan)
             tw[ids] = twist

@@ -93,3 +93,54 @@ def plot_servo_run(
     status = result.status[run]
     fig.suptitle(f"{title}  [{status}, {n_it} iterations]".strip())
     return fig
+
+
+_CAUSE_COLOURS = {
+    "local_minimum": "tab:orange",
+    "diverged": "tab:red",
+    "max_iter": "tab:gray",
+}
+
+
+def plot_convergence_rates(
+    rates: dict[str, float],
+    failures: dict[str, dict[str, int]],
+    runs: int,
+    *,
+    paper: dict[str, float] | None = None,
+    title: str = "",
+) -> Figure:
+    """Stacked bars per feature set: converged runs and the causes of the failures.
+
+    Args:
+        rates: fraction of converged runs per feature set.
+        failures: counts per feature set and cause (local_minimum, diverged, max_iter).
+        runs: number of runs per feature set.
+        paper: the paper's rates, drawn as black markers where given.
+        title: figure title.
+    """
+    plt = _pyplot()
+    names = list(rates)
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(1.6 * len(names) + 4.5, 4.5), constrained_layout=True)
+    conv = np.array([100 * rates[n] for n in names])
+    ax.bar(x, conv, color="tab:green", label="converged")
+    bottom = conv.copy()
+    labels = {
+        "local_minimum": "local minimum",
+        "diverged": "divergence / singularity",
+        "max_iter": "iteration limit",
+    }
+    for cause, colour in _CAUSE_COLOURS.items():
+        h = np.array([100 * failures[n][cause] / runs for n in names])
+        ax.bar(x, h, bottom=bottom, color=colour, label=labels[cause])
+        bottom += h
+    for xi, c in zip(x, conv):
+        ax.text(xi, c / 2, f"{c:.1f} %", ha="center", va="center", color="white", fontsize=9)
+    if paper:
+        px = [i for i, n in enumerate(names) if n in paper]
+        ax.plot(px, [100 * paper[names[i]] for i in px], "k_", ms=30, mew=2.5, label="paper")
+    ax.set_xticks(x, names)
+    ax.set(ylabel="% of runs", ylim=(0, 100), title=title)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
+    return fig

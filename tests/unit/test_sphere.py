@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vsgym.cameras import PinholeCamera, UnifiedCamera
-from vsgym.controllers import make_features
+from vsgym.controllers import IBVS, make_features
 from vsgym.controllers.finite_difference import interaction_error, numerical_interaction
 from vsgym.controllers.sphere import (
     SphereFeatures,
@@ -151,7 +151,7 @@ def test_orientation_matches_eq35():
 def test_translation_features_scale_like_depth(translation):
     """Section III-A: s_delta and I_t ~ Z for a target far along the optical axis."""
     pts = get_target("square").points - [0, 0, 1.0]  # centred square
-    feats = make_sphere_features(CAMERAS["pinhole"], get_target("square").points, translation)
+    feats = make_sphere_features(CAMERAS["pinhole"], get_target("square"), translation)
     for Z in (2.0, 4.0, 8.0):
         X1, X2 = pts + [0, 0, Z], pts + [0, 0, 2 * Z]
         f1 = feats.value(CAMERAS["pinhole"].project(X1)[0])[:4]
@@ -187,17 +187,33 @@ def test_angle_error_is_wrapped():
 
 
 def test_triangle_selection():
-    tris = select_triangles(get_target("tahri6").points)
+    tgt = get_target("tahri6")
+    X = transform_points(invert(tgt.desired_pose), tgt.points)
+    tris = select_triangles(X)
     assert len(tris) == 4 and len(set(tris)) == 4
-    c = np.array([get_target("tahri6").points[list(t)].mean(0) for t in tris])
-    assert np.linalg.svd(c - c.mean(0), compute_uv=False)[1] > 0.05
-    # deterministic and invariant to a rigid motion of the points
-    T = pose_from_rotvec([0.3, 0.2, 1.0], [1, 2, 3])
-    assert select_triangles(transform_points(T, get_target("tahri6").points)) == tris
-    assert len(make_sphere_features(CAMERAS["pinhole"], get_target("square").points).triangles) == 4
-    assert (
-        len(make_features("sdelta-all", CAMERAS["pinhole"], get_target("tahri6")).triangles) == 20
-    )
+    assert make_features("sdelta", CAMERAS["pinhole"], tgt).triangles == tris
+    s = unit(X)
+    c = np.array([s[list(t)].mean(0) for t in tris])
+    assert np.linalg.svd(c - c.mean(0), compute_uv=False)[1] > 1e-2 * np.linalg.norm(c)
+    # the chosen set is better conditioned than any other 4 triangles
+    feats = SphereFeatures(CAMERAS["pinhole"], tris)
+    uv = CAMERAS["pinhole"].project(X)[0]
+
+    def ratio(triangles):
+        Lv = SphereFeatures(CAMERAS["pinhole"], triangles).interaction(uv, X[:, 2])[:4, :3]
+        sv = np.linalg.svd(Lv, compute_uv=False)
+        return sv[-1] / sv[0]
+
+    rng = np.random.default_rng(0)
+    all_tris = list(itertools.combinations(range(6), 3))
+    for _ in range(50):
+        other = tuple(all_tris[i] for i in rng.choice(len(all_tris), 4, replace=False))
+        assert ratio(other) <= ratio(feats.triangles) + 1e-12
+    # invariant to a rotation of the view
+    R = Rotation.from_rotvec([0.3, 0.2, 1.0]).as_matrix()
+    assert select_triangles(X @ R.T) == tris
+    assert len(make_features("sdelta", CAMERAS["pinhole"], get_target("square")).triangles) == 4
+    assert len(make_features("sdelta-all", CAMERAS["pinhole"], tgt).triangles) == 20
 
 
 def test_bad_inputs():
@@ -211,6 +227,13 @@ def test_bad_inputs():
     feats = make_features("sdelta", cam, get_target("square"))
     with pytest.raises(ValueError, match="the triangles need 4"):
         feats.value(np.zeros((3, 2)))
+    # a degenerate view gives NaN for that view only, and a NaN twist for that run
+    good = cam.project(
+        transform_points(invert(get_target("square").desired_pose), get_target("square").points)
+    )[0]
     repeated = np.array([[100.0, 400], [100, 400], [300, 400], [400, 300]])
-    with pytest.raises(ValueError, match="degenerate"):
-        feats.value(repeated)
+    values = feats.value(np.stack([good, repeated]))
+    assert np.isfinite(values[0]).all() and np.isnan(values[1, :4]).any()
+    ctrl = IBVS(feats, good, np.ones(4), depth="desired")
+    v, _ = ctrl.twist(np.stack([good, repeated]))
+    assert np.isfinite(v[0]).all() and np.isnan(v[1]).all()

@@ -1,0 +1,1 @@
+"""Statistical studies of the controllers on the free-flying camera (pure numpy)."""

@@ -1,0 +1,110 @@
+"""``vsgym study convergence``: the convergence-rate study of Tahri 2010 (Tables I and II)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vsgym.commands._common import make_camera, nonneg_float, positive_float
+
+PINHOLE_DEFAULT = "F = 800 px, u0 = v0 = 400 px, 800x800 (the paper's camera)"
+UNIFIED_DEFAULT = "F = 722.9 px (Tahri's fisheye), u0 = v0 = 400 px, 800x800"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``convergence`` study."""
+    from vsgym.controllers import FEATURE_SETS
+    from vsgym.targets import TARGET_NAMES
+
+    p = sub.add_parser(
+        "convergence",
+        help="convergence rates over random pose pairs (Tahri 2010, Tables I and II)",
+        description="Convergence rates of IBVS with several feature sets over the same random "
+        "(initial, desired) pose pairs, protocol of Tahri et al. 2010 section IV-C. Cameras: "
+        f"pinhole {PINHOLE_DEFAULT}; unified {UNIFIED_DEFAULT}.",
+    )
+    p.add_argument("--target", choices=TARGET_NAMES, default="square")
+    p.add_argument(
+        "--features",
+        default="sdelta,it,points",
+        help=f"comma-separated feature sets among {', '.join(FEATURE_SETS)}",
+    )
+    p.add_argument("--runs", type=int, default=600)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--camera", choices=("pinhole", "unified"), default="pinhole")
+    p.add_argument("--xi", type=nonneg_float, default=1.71)
+    p.add_argument(
+        "--noisy",
+        action="store_true",
+        help="10 %% focal error, 20 px principal-point error, pixel noise (--noise)",
+    )
+    p.add_argument("--noise", type=nonneg_float, default=0.1, help="pixel noise std with --noisy")
+    p.add_argument("--max-iter", type=int, default=2000)
+    p.add_argument(
+        "--max-tilt",
+        type=positive_float,
+        default=None,
+        help="half-angle (deg) of the random optical-axis cap; default 3/4 of the "
+        "camera's half field of view",
+    )
+    p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--out", type=Path, default=None, help="folder for convergence.png")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the study, print the table, write the JSON and the figure."""
+    from vsgym.controllers.studies.convergence import PAPER_RATES, convergence_study
+    from vsgym.io import save_figure, write_json
+    from vsgym.targets import get_target
+
+    features = [f.strip() for f in args.features.split(",") if f.strip()]
+    if not features:
+        raise ValueError("--features needs at least one feature set")
+    camera = (
+        make_camera("pinhole", size=800)
+        if args.camera == "pinhole"
+        else make_camera("unified", focal=722.9, xi=args.xi, size=800)
+    )
+    target = get_target(args.target)
+    label = "pinhole" if args.camera == "pinhole" else f"unified (xi = {args.xi:g})"
+    print(
+        f"convergence study: target {args.target}, {label} camera, {args.runs} runs, "
+        f"seed {args.seed}, {'noisy' if args.noisy else 'perfect data'}",
+        flush=True,
+    )
+    result = convergence_study(
+        target,
+        camera,
+        features,
+        runs=args.runs,
+        seed=args.seed,
+        noisy=args.noisy,
+        pixel_noise=args.noise,
+        max_iter=args.max_iter,
+        max_tilt_deg=args.max_tilt,
+        camera_name=label,
+        progress=True,
+    )
+    paper = PAPER_RATES.get((args.target, args.noisy)) if args.camera == "pinhole" else None
+    print(result.table(paper))
+    print(
+        f"{result.seconds:.1f} s; a run converges within 1 mm and 0.1 deg in {args.max_iter} "
+        "iterations"
+    )
+    if args.json is not None:
+        write_json(args.json, result.to_json())
+        print(f"  json: {args.json}")
+    if args.out is not None:
+        from vsgym.plotting import plot_convergence_rates
+
+        title = (
+            f"Convergence rates, {args.target}, {label} camera, "
+            f"{'noisy' if args.noisy else 'perfect data'} ({args.runs} runs)"
+        )
+        fig = plot_convergence_rates(
+            result.rates, result.failures, args.runs, paper=paper, title=title
+        )
+        path = save_figure(fig, Path(args.out) / "convergence.png", dpi=110)
+        print(f"  figure: {path}")
+    return 0
