@@ -31,6 +31,7 @@ test: $(VENV)/.dev lint
 
 bench: $(VENV)/.core
 	$(BIN)/python benchmarks/bench_freecam.py
+	$(BIN)/python benchmarks/bench_convergence.py
 
 # The README's figures, regenerated from the commands that produce them.
 figures: $(VENV)/.core
@@ -38,6 +39,16 @@ figures: $(VENV)/.core
 	$(BIN)/vsgym servo --target tahri6 --camera unified --xi 1.71 --seed 0 --out runs/figures/unified
 	cp runs/figures/pinhole/servo.png docs/servo-points-pinhole-square.png
 	cp runs/figures/unified/servo.png docs/servo-points-unified-tahri6.png
+	$(BIN)/vsgym study convergence --target square --out runs/figures/table1
+	$(BIN)/vsgym study convergence --target square --noisy --out runs/figures/table1-noisy
+	$(BIN)/vsgym study convergence --target tahri6 --features sdelta,sdelta-all,it-all,points \
+		--out runs/figures/table2
+	$(BIN)/vsgym study convergence --target square --camera unified --xi 1.71 \
+		--out runs/figures/table1-fisheye
+	cp runs/figures/table1/convergence.png docs/convergence-table1.png
+	cp runs/figures/table1-noisy/convergence.png docs/convergence-table1-noisy.png
+	cp runs/figures/table2/convergence.png docs/convergence-table2.png
+	cp runs/figures/table1-fisheye/convergence.png docs/convergence-table1-fisheye.png
 
 clean:
 	rm -rf $(VENV) runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis
