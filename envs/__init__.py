@@ -1,8 +1,26 @@
 """PyBullet eye-in-hand world and the Gymnasium environments (``vsgym.envs``).
 
-Depends on ``vsgym`` core and ``vsgym.controllers``; needs the ``[envs]`` extra.
-The environments are registered here, in one place, as they land.
+Depends on ``vsgym`` core and ``vsgym.controllers``; needs the ``[envs]`` extra. Every
+environment id is registered here, in one place, and listed in ``ENV_IDS``::
+
+    import gymnasium as gym
+    import vsgym.envs  # registers the ids
+    env = gym.make("vsgym/FisheyeServo-v0", feature_source="detected")
 """
 
-ENV_IDS: tuple[str, ...] = ()
+from gymnasium.envs.registration import register
+
+ENTRY_POINT = "vsgym.envs.servo_env:ServoEnv"
+
+_SPECS = {
+    "vsgym/PinholeServo-v0": {"camera": "pinhole"},
+    "vsgym/ZoomServo-v0": {"camera": "pinhole", "zoom": True},
+    "vsgym/FisheyeServo-v0": {"camera": "fisheye"},
+}
+MAX_EPISODE_STEPS = 300
+
+for _id, _kwargs in _SPECS.items():
+    register(id=_id, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=_kwargs)
+
+ENV_IDS: tuple[str, ...] = tuple(_SPECS)
 """Every registered environment id; the env tests run over this list."""

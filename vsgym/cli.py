@@ -18,7 +18,7 @@ from vsgym import __version__
 
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
-COMMANDS: tuple[str, ...] = ("vsgym.commands.servo",)
+COMMANDS: tuple[str, ...] = ("vsgym.commands.servo", "vsgym.commands.evaluate")
 STUDIES: tuple[str, ...] = ("vsgym.commands.convergence",)
 EXPERIMENTS: tuple[str, ...] = ()
 

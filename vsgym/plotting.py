@@ -144,3 +144,51 @@ def plot_convergence_rates(
     ax.set(ylabel="% of runs", ylim=(0, 100), title=title)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     return fig
+
+
+def plot_episodes(
+    uv: list[np.ndarray],
+    uv_star: np.ndarray,
+    pose_errors: list[np.ndarray],
+    success: list[bool],
+    image_size: tuple[int, int],
+    *,
+    dt: float = 1.0,
+    title: str = "",
+    max_trajectories: int = 5,
+) -> Figure:
+    """Image trajectories of a few episodes and the pose errors of all of them.
+
+    Args:
+        uv: per episode, (T+1, N, 2) pixels.
+        uv_star: (N, 2) reference pixels.
+        pose_errors: per episode, (T+1, 2) translation (m) and rotation (deg) errors.
+        success: per episode, whether it succeeded (green) or not (red).
+        image_size: (width, height).
+        dt: seconds per step.
+        title: figure title.
+        max_trajectories: episodes drawn in the image panel.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), constrained_layout=True)
+    ax = axes[0]
+    w, h = image_size
+    ax.add_patch(plt.Rectangle((0, 0), w, h, fill=False, ec="0.5", ls="--"))
+    for tr in uv[:max_trajectories]:
+        for j in range(tr.shape[1]):
+            ax.plot(tr[:, j, 0], tr[:, j, 1], lw=0.8, color=f"C{j}")
+            ax.plot(tr[0, j, 0], tr[0, j, 1], "o", mfc="none", color=f"C{j}", ms=4)
+    ax.plot(uv_star[:, 0], uv_star[:, 1], "k*", ms=9)
+    ax.set(title=f"image trajectories ({min(len(uv), max_trajectories)} episodes)",
+           xlabel="u (px)", ylabel="v (px)", xlim=(-0.05 * w, 1.05 * w), ylim=(1.05 * h, -0.05 * h))
+    ax.set_aspect("equal")
+    for ax, col, label, scale in ((axes[1], 0, "translation error (mm)", 1e3),
+                                  (axes[2], 1, "rotation error (deg)", 1.0)):
+        for pe, ok in zip(pose_errors, success):
+            t = np.arange(len(pe)) * dt
+            ax.semilogy(t, np.maximum(pe[:, col] * scale, 1e-6), color="tab:green" if ok else "tab:red",
+                        lw=0.7, alpha=0.6)
+        ax.set(xlabel="time (s)", ylabel=label, title=label.split(" (")[0] + " (green: success)")
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    return fig

@@ -1,0 +1,180 @@
+"""The eye-in-hand arm: the xArm6 of ``pybullet_data`` with a camera on its last link.
+
+A camera twist (v, omega) in the camera frame is mapped to joint velocities through the
+PyBullet Jacobian at the camera's mount point, by damped least squares (which keeps the
+joint velocities bounded near singularities), clipped to the joint speed limits and to
+what keeps every joint inside its range over the step, then executed either by
+PyBullet's velocity motors with physics stepping or, in kinematic mode, by integrating
+the joints directly.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import pybullet as p
+from scipy.spatial.transform import Rotation
+
+from vsgym._checks import choice, float_array
+from vsgym._types import Pose, Twist
+from vsgym.geometry import invert, make_pose
+from vsgym.envs.world import World
+
+__all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
+
+XARM6_URDF = "xarm/xarm6_robot.urdf"
+
+# Camera 4 cm in front of the flange, looking along the flange's z axis (camera frame
+# x right, y down, z forward).
+DEFAULT_HAND_EYE: Pose = make_pose(np.eye(3), [0.0, 0.0, 0.04])
+
+ControlMode = Literal["velocity", "kinematic"]
+
+
+class Robot:
+    """The arm and its camera mount.
+
+    Args:
+        world: the PyBullet world that holds the arm.
+        hand_eye: (4, 4) pose of the camera in the last link's frame (T_link_cam).
+        control: "velocity" (motors + physics) or "kinematic" (joint integration).
+        damping: damping factor of the least-squares inverse (in m and rad units).
+        substeps: physics steps per control step in velocity mode.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        *,
+        hand_eye: Pose = DEFAULT_HAND_EYE,
+        control: ControlMode = "velocity",
+        damping: float = 0.01,
+        substeps: int = 8,
+    ) -> None:
+        self.world = world
+        self.control = choice("control", control, ("velocity", "kinematic"))
+        self.hand_eye = float_array("hand_eye", hand_eye, (4, 4))
+        self.damping = damping
+        self.substeps = substeps
+        c = world.client_id
+        self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True)
+        info = [p.getJointInfo(self.body, j, physicsClientId=c) for j in range(p.getNumJoints(self.body, physicsClientId=c))]
+        self.joints = [i[0] for i in info if i[2] == p.JOINT_REVOLUTE]
+        self.ee_link = self.joints[-1]
+        self.lower = np.array([info[j][8] for j in self.joints])
+        self.upper = np.array([info[j][9] for j in self.joints])
+        self.max_speed = np.array([info[j][11] for j in self.joints])
+        self.max_force = np.array([info[j][10] for j in self.joints])
+        self.n = len(self.joints)
+
+    @property
+    def dt(self) -> float:
+        """Duration of one control step, seconds."""
+        return self.substeps * self.world.timestep
+
+    # --- state ------------------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        """Current joint angles (n,)."""
+        states = p.getJointStates(self.body, self.joints, physicsClientId=self.world.client_id)
+        return np.array([s[0] for s in states])
+
+    def reset_joints(self, q: np.ndarray) -> None:
+        """Teleport the arm to joint angles ``q`` with zero velocity."""
+        c = self.world.client_id
+        for j, qj in zip(self.joints, q):
+            p.resetJointState(self.body, j, float(qj), 0.0, physicsClientId=c)
+        p.setJointMotorControlArray(
+            self.body, self.joints, p.VELOCITY_CONTROL, targetVelocities=[0.0] * self.n,
+            forces=list(self.max_force), physicsClientId=c,
+        )
+
+    def link_pose(self) -> Pose:
+        """World pose of the last link (T_w_link)."""
+        s = p.getLinkState(
+            self.body, self.ee_link, computeForwardKinematics=True,
+            physicsClientId=self.world.client_id,
+        )
+        return make_pose(Rotation.from_quat(s[5]).as_matrix(), s[4])
+
+    def camera_pose(self) -> Pose:
+        """World pose of the camera, T_wc (camera frame x right, y down, z forward)."""
+        return self.link_pose() @ self.hand_eye
+
+    def at_joint_limit(self, margin: float = 1e-3) -> bool:
+        """Whether a joint is within ``margin`` rad of its range's end."""
+        q = self.joint_positions()
+        return bool(np.any(q <= self.lower + margin) or np.any(q >= self.upper - margin))
+
+    # --- kinematics -------------------------------------------------------------------
+    def jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
+        """(6, n) Jacobian mapping joint rates to the camera's (v, omega) in the world frame."""
+        q = self.joint_positions() if q is None else q
+        zeros = [0.0] * self.n
+        lin, ang = p.calculateJacobian(
+            self.body, self.ee_link, list(self.hand_eye[:3, 3]), list(q), zeros, zeros,
+            physicsClientId=self.world.client_id,
+        )
+        return np.vstack([np.asarray(lin), np.asarray(ang)])
+
+    def joint_velocities(self, twist: Twist) -> np.ndarray:
+        """Joint rates (n,) realising the camera twist (camera frame), DLS and limits applied."""
+        twist = float_array("twist", twist, (6,))
+        q = self.joint_positions()
+        R = self.camera_pose()[:3, :3]
+        V_world = np.concatenate([R @ twist[:3], R @ twist[3:]])
+        J = self.jacobian(q)
+        qd = J.T @ np.linalg.solve(J @ J.T + self.damping**2 * np.eye(6), V_world)
+        # common scaling keeps the direction of motion when a joint saturates
+        scale = np.max(np.abs(qd) / self.max_speed)
+        if scale > 1:
+            qd = qd / scale
+        lo, hi = (self.lower - q) / self.dt, (self.upper - q) / self.dt
+        return np.clip(qd, lo, hi)
+
+    def apply_twist(self, twist: Twist) -> None:
+        """Execute the camera twist for one control step (``dt`` seconds)."""
+        qd = self.joint_velocities(twist)
+        if self.control == "kinematic":
+            self.reset_joints(self.joint_positions() + qd * self.dt)
+            return
+        p.setJointMotorControlArray(
+            self.body, self.joints, p.VELOCITY_CONTROL, targetVelocities=list(qd),
+            forces=list(self.max_force), physicsClientId=self.world.client_id,
+        )
+        self.world.step(self.substeps)
+
+    def inverse_kinematics(self, T_wc: Pose, q0: np.ndarray | None = None, iters: int = 200) -> tuple[np.ndarray, float]:
+        """Joint angles placing the camera at T_wc, and the residual pose error (m + rad).
+
+        PyBullet's IK on the last link, refined by a few damped Newton steps on the
+        camera pose (PyBullet's solver alone is approximate).
+        """
+        c = self.world.client_id
+        T_link = T_wc @ invert(self.hand_eye)
+        pos, quat = list(T_link[:3, 3]), list(Rotation.from_matrix(T_link[:3, :3]).as_quat())
+        saved = self.joint_positions()
+        if q0 is not None:
+            self.reset_joints(q0)
+        q = np.array(
+            p.calculateInverseKinematics(
+                self.body, self.ee_link, pos, quat, lowerLimits=list(self.lower),
+                upperLimits=list(self.upper), jointRanges=list(self.upper - self.lower),
+                restPoses=list(self.joint_positions()), maxNumIterations=iters,
+                residualThreshold=1e-6, physicsClientId=c,
+            )
+        )
+        q = np.clip(q, self.lower, self.upper)
+        err = np.inf
+        for _ in range(50):
+            self.reset_joints(q)
+            T = self.camera_pose()
+            dp = T_wc[:3, 3] - T[:3, 3]
+            dr = Rotation.from_matrix(T_wc[:3, :3] @ T[:3, :3].T).as_rotvec()
+            err = float(np.linalg.norm(dp) + np.linalg.norm(dr))
+            if err < 1e-7:
+                break
+            J = self.jacobian(q)
+            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), np.r_[dp, dr]), self.lower, self.upper)
+        self.reset_joints(saved)
+        return q, err

@@ -1,0 +1,380 @@
+"""The eye-in-hand visual-servoing environments (Gymnasium, PyBullet)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from vsgym._checks import choice, finite_scalar
+from vsgym._types import Pose
+from vsgym.cameras import Camera, PinholeCamera, UnifiedCamera, ZoomLens
+from vsgym.envs.robot import Robot
+from vsgym.envs.world import World
+from vsgym.geometry import invert, make_pose, pose_error, pose_from_rotvec, transform_points
+from vsgym.targets import TARGET_NAMES, Target, get_target
+
+__all__ = ["ServoEnv", "NominalModel"]
+
+CameraKind = Literal["pinhole", "fisheye"]
+FeatureSource = Literal["true", "detected"]
+ObsMode = Literal["features", "image", "dict"]
+
+# camera looking straight down, x_c = -y_w, y_c = -x_w, z_c = -z_w
+_LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """What an analytic controller may know in an episode: the (wrong) model and the goal.
+
+    Attributes:
+        camera: the nominal camera (calibration errors applied to the true one).
+        target: the target (its point set, for feature choices such as triangles).
+        uv_star: (N, 2) pixels of the reference image, taken by the true camera at the goal.
+        depth_star: (N,) nominal depths of the points at the goal (depth errors applied),
+            in the nominal camera's convention (``camera.depth``).
+        max_twist: (6,) twist of a unit action (m/s, rad/s).
+        zoom: the lens of a zoom env, else None.
+    """
+
+    camera: Camera
+    target: Target
+    uv_star: np.ndarray
+    depth_star: np.ndarray
+    max_twist: np.ndarray
+    zoom: ZoomLens | None = None
+
+
+class ServoEnv(gym.Env):
+    """Eye-in-hand visual servoing with a 6-DOF arm (xArm6) carrying a camera.
+
+    **Task**: bring the camera back to the goal pose, from which the reference image of
+    the target was taken, using image features.
+
+    **Action** (``Box(-1, 1, (6,))``, or 7 with zoom): the camera twist (v, omega) in the
+    camera frame, scaled by ``max_speed`` (m/s) and ``max_rotation_speed`` (rad/s); with
+    ``zoom``, a 7th entry is the focal rate as a fraction of the lens' largest rate. NaN
+    or infinite actions raise ``ValueError``; finite ones are clipped to [-1, 1].
+
+    **Observation** (``obs_mode``):
+        - "features": ``Box`` of 5N + 1 floats: current pixels and reference pixels,
+          each scaled to [-1, 1] over the image (u / W * 2 - 1, v / H * 2 - 1; 0 for a lost
+          point), the visibility of each point (0 / 1), and the focal length scaled to
+          [-1, 1] over the zoom range (0 without zoom).
+        - "image": the camera image, ``Box(0, 255, (H, W, 3), uint8)``.
+        - "dict": ``Dict(features=..., image=...)``.
+
+    **Features** (``feature_source``): "true", the exact projection of the target points
+    through the true camera (+ Gaussian ``pixel_noise``); "detected", colour-blob
+    centroids on the rendered image.
+
+    **Start**: the goal pose displaced by a random translation (normal, std 0.05 m x
+    ``difficulty``) and rotation (tilt up to 10 deg x ``difficulty``, roll up to 30 deg x
+    ``difficulty``), redrawn until every point is visible and the arm reaches it.
+    Calibration errors (``focal_error``, ``pp_error``, ``xi_error``) and per-point depth
+    errors (``depth_error``) are drawn uniformly in +-range each episode and define the
+    nominal model (``nominal_model``) that analytic controllers must use; the true
+    model renders.
+
+    **Reward**: ``-feature_error - 0.01`` per step (feature error: mean distance between
+    current and reference points in normalized image units, the size of the image), plus
+    10 on success and -10 when a point is lost or a joint reaches its limit. Each term is
+    in ``info["reward_terms"]``.
+
+    **Episode end**: terminated on success (camera within ``success_translation`` m and
+    ``success_rotation`` deg of the goal), on a lost point or at a joint limit; truncated
+    by the time limit of the registered id. ``info`` holds ``pose_error_m``,
+    ``rotation_error_deg``, ``feature_error``, ``visible_count``, ``lost_points`` and
+    ``end_reason`` ("success", "lost_features", "joint_limit" or None).
+
+    Args:
+        camera: "pinhole" or "fisheye" (unified model).
+        zoom: add the focal rate to the action (pinhole only).
+        target: a name of ``vsgym.targets.TARGET_NAMES``.
+        target_scale: scale of the papers' point sets (they are 1 m away at the goal).
+        image_size: (width, height) in pixels.
+        focal: true focal length, px (default: the width for a pinhole, 500 px on
+            640x480 for the fisheye).
+        xi: unified-model parameter of the fisheye.
+        feature_source: "true" or "detected".
+        obs_mode: "features", "image" or "dict".
+        difficulty: scale of the random start displacement.
+        pixel_noise: std of the noise on true features, px.
+        focal_error, pp_error, xi_error, depth_error: half-ranges of the per-episode
+            calibration errors (relative, px, absolute, relative).
+        control: "velocity" (motors + physics) or "kinematic".
+        max_speed, max_rotation_speed: twist of a unit action.
+        success_translation, success_rotation: success tolerances (m, deg).
+        render_mode: None, "rgb_array" (the camera image) or "human" (PyBullet GUI).
+
+    Version history: v0, first release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+
+    def __init__(
+        self,
+        camera: CameraKind = "pinhole",
+        *,
+        zoom: bool = False,
+        target: str = "square",
+        target_scale: float = 0.3,
+        image_size: tuple[int, int] | None = None,
+        focal: float | None = None,
+        xi: float = 1.71,
+        feature_source: FeatureSource = "true",
+        obs_mode: ObsMode = "features",
+        difficulty: float = 1.0,
+        pixel_noise: float = 0.0,
+        focal_error: float = 0.0,
+        pp_error: float = 0.0,
+        xi_error: float = 0.0,
+        depth_error: float = 0.0,
+        control: Literal["velocity", "kinematic"] = "velocity",
+        max_speed: float = 0.1,
+        max_rotation_speed: float = 0.5,
+        success_translation: float = 0.002,
+        success_rotation: float = 0.5,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        choice("camera", camera, ("pinhole", "fisheye"))
+        choice("target", target, TARGET_NAMES)
+        self.feature_source = choice("feature_source", feature_source, ("true", "detected"))
+        self.obs_mode = choice("obs_mode", obs_mode, ("features", "image", "dict"))
+        if render_mode is not None:
+            choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
+        if zoom and camera != "pinhole":
+            raise ValueError("zoom is available for the pinhole camera only")
+        self.render_mode = render_mode
+        self.difficulty = finite_scalar("difficulty", difficulty, nonneg=True)
+        self.pixel_noise = finite_scalar("pixel_noise", pixel_noise, nonneg=True)
+        self.errors = {
+            "focal": finite_scalar("focal_error", focal_error, nonneg=True),
+            "pp": finite_scalar("pp_error", pp_error, nonneg=True),
+            "xi": finite_scalar("xi_error", xi_error, nonneg=True),
+            "depth": finite_scalar("depth_error", depth_error, nonneg=True),
+        }
+        if self.errors["focal"] >= 1 or self.errors["depth"] >= 1:
+            raise ValueError("focal_error and depth_error must be < 1 (relative errors)")
+        self.success_translation = finite_scalar("success_translation", success_translation, positive=True)
+        self.success_rotation = np.deg2rad(finite_scalar("success_rotation", success_rotation, positive=True))
+        self.max_twist = np.array(
+            [finite_scalar("max_speed", max_speed, positive=True)] * 3
+            + [finite_scalar("max_rotation_speed", max_rotation_speed, positive=True)] * 3
+        )
+
+        # true camera
+        if camera == "pinhole":
+            w, h = image_size or (128, 128)
+            f = focal or float(w)
+            lens = ZoomLens(0.5 * f, 4.0 * f, max_rate=2.0 * f) if zoom else None
+            self.camera0: Camera = PinholeCamera(f, w / 2, h / 2, w, h, zoom=lens)
+        else:
+            w, h = image_size or (640, 480)
+            self.camera0 = UnifiedCamera(focal or 500.0, w / 2, h / 2, w, h, xi)
+        self.camera = self.camera0
+        self.zoom = zoom
+
+        # the scaled target and the goal
+        base = get_target(target)
+        s = finite_scalar("target_scale", target_scale, positive=True)
+        desired = base.desired_pose.copy()
+        desired[:3, 3] *= s
+        self.target = Target(base.name, base.points * s, desired, base.source)
+        self.T_wc_goal = make_pose(_LOOK_DOWN, [0.40, 0.0, 0.50])
+        self.T_wt = self.T_wc_goal @ invert(self.target.desired_pose)
+        self.disc_radius = 0.025 * s / 0.3 if target != "malis7" else 0.006 * s / 0.3
+
+        self.world = World(gui=render_mode == "human")
+        self.robot = Robot(self.world, control=control)
+        self.world.set_target(self.target, self.T_wt, disc_radius=self.disc_radius, board=self.target.coplanar)
+        self.q_goal, err = self.robot.inverse_kinematics(self.T_wc_goal)
+        if err > 1e-5:
+            raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
+        self._renderer = None
+
+        n = self.target.n_points
+        self.n_points = n
+        act_dim = 7 if zoom else 6
+        self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), dtype=np.float32)
+        feat_space = spaces.Box(-10.0, 10.0, (5 * n + 1,), dtype=np.float32)
+        img_space = spaces.Box(0, 255, (h, w, 3), dtype=np.uint8)
+        self.observation_space = {
+            "features": feat_space,
+            "image": img_space,
+            "dict": spaces.Dict({"features": feat_space, "image": img_space}),
+        }[obs_mode]
+        self.nominal_model: NominalModel | None = None
+        self._uv_star = np.zeros((n, 2))
+        self._last_image: np.ndarray | None = None
+
+    # --- helpers ----------------------------------------------------------------------
+    def _points_in_camera(self, T_wc: Pose | None = None) -> np.ndarray:
+        T_wc = self.robot.camera_pose() if T_wc is None else T_wc
+        return transform_points(invert(T_wc) @ self.T_wt, self.target.points)
+
+    def _render(self) -> np.ndarray:
+        from vsgym.envs.render import FisheyeRenderer, PinholeRenderer
+
+        fisheye = isinstance(self.camera0, UnifiedCamera)
+        if self._renderer is None:
+            cid = self.world.client_id
+            self._renderer = FisheyeRenderer(cid, self.camera0) if fisheye else PinholeRenderer(cid)
+        if fisheye:
+            return self._renderer.render(self.robot.camera_pose()).rgb
+        return self._renderer.render(self.camera, self.robot.camera_pose()).rgb
+
+    def _measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """Current pixels (N, 2) and visibility (N,) of the target points."""
+        self._last_image = None
+        if self.feature_source == "detected" or self.obs_mode != "features":
+            self._last_image = self._render()
+        if self.feature_source == "detected":
+            from vsgym.envs.detect import detect_blobs
+
+            det = detect_blobs(self._last_image, self._palette_uint8)
+            return det.uv, det.found
+        uv, valid = self.camera.project(self._points_in_camera())
+        visible = valid & self.camera.in_image(uv)
+        if self.pixel_noise > 0:
+            uv = uv + self.np_random.normal(0.0, self.pixel_noise, uv.shape)
+        return uv, visible
+
+    @property
+    def _palette_uint8(self) -> np.ndarray:
+        from vsgym.envs.world import PALETTE_RGBA
+
+        return (PALETTE_RGBA[: self.n_points, :3] * 255).round().astype(np.uint8)
+
+    def _scaled(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
+        size = np.array([self.camera.width, self.camera.height], dtype=float)
+        out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
+        return np.clip(np.nan_to_num(out, nan=0.0), -10, 10)
+
+    def _observation(self, uv: np.ndarray, visible: np.ndarray):
+        focal = 0.0
+        if self.zoom:
+            lens = self.camera.zoom
+            focal = (self.camera.f - lens.f_min) / (lens.f_max - lens.f_min) * 2 - 1
+        feats = np.concatenate(
+            [
+                self._scaled(uv, visible).ravel(),
+                self._scaled(self._uv_star, np.ones(self.n_points, bool)).ravel(),
+                visible.astype(float),
+                [focal],
+            ]
+        ).astype(np.float32)
+        if self.obs_mode == "features":
+            return feats
+        if self.obs_mode == "image":
+            return self._last_image
+        return {"features": feats, "image": self._last_image}
+
+    def _nominal(self) -> NominalModel:
+        rng, e = self.np_random, self.errors
+        cam = self.camera0
+        changes: dict[str, Any] = {
+            "f": cam.f * (1 + rng.uniform(-e["focal"], e["focal"])),
+            "u0": cam.u0 + rng.uniform(-e["pp"], e["pp"]),
+            "v0": cam.v0 + rng.uniform(-e["pp"], e["pp"]),
+            "zoom": None,
+        }
+        if isinstance(cam, UnifiedCamera):
+            changes["xi"] = max(0.0, cam.xi + rng.uniform(-e["xi"], e["xi"]))
+        model = dataclasses.replace(cam, **changes)
+        X_star = transform_points(invert(self.target.desired_pose), self.target.points)
+        depth = model.depth(X_star) * (1 + rng.uniform(-e["depth"], e["depth"], self.n_points))
+        return NominalModel(model, self.target, self._uv_star.copy(), depth, self.max_twist, cam.zoom)
+
+    # --- Gymnasium API ----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode from a random displacement of the goal pose."""
+        super().reset(seed=seed)
+        self.camera = self.camera0
+        self.robot.reset_joints(self.q_goal)
+        uv_star, _ = self.camera.project(self._points_in_camera(self.T_wc_goal))
+        self._uv_star = uv_star
+        self.nominal_model = self._nominal()
+        rng, d = self.np_random, self.difficulty
+        for _ in range(200):
+            rv = rng.uniform(-1, 1, 3) * np.deg2rad([10.0, 10.0, 30.0]) * d
+            T = self.T_wc_goal @ pose_from_rotvec(rv, rng.normal(0.0, 0.05 * d, 3))
+            if not self.camera.visible(self._points_in_camera(T)).all():
+                continue
+            q, err = self.robot.inverse_kinematics(T, self.q_goal)
+            if err < 1e-5:
+                break
+        else:
+            raise RuntimeError("no reachable start pose with the target in view in 200 draws")
+        self.robot.reset_joints(q)
+        uv, visible = self._measure()
+        self._steps = 0
+        return self._observation(uv, visible), self._info(uv, visible, None, {})
+
+    def step(self, action):
+        """Apply a scaled camera twist (and zoom rate) for one control period."""
+        a = np.asarray(action, dtype=float)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or infinite values: {a}")
+        a = np.clip(a, -1.0, 1.0)
+        self.robot.apply_twist(a[:6] * self.max_twist)
+        if self.zoom:
+            lens = self.camera.zoom
+            self.camera = self.camera.zoomed(a[6] * lens.max_rate, self.robot.dt)
+        self._steps += 1
+        uv, visible = self._measure()
+        t_err, r_err = pose_error(self.robot.camera_pose(), self.T_wc_goal)
+        success = bool(t_err < self.success_translation and r_err < self.success_rotation)
+        lost = not visible.all()
+        limit = self.robot.at_joint_limit()
+        reason = "success" if success else "lost_features" if lost else "joint_limit" if limit else None
+        feat_err = self._feature_error(uv, visible)
+        terms = {
+            "feature_error": -feat_err,
+            "time": -0.01,
+            "success": 10.0 if success else 0.0,
+            "failure": -10.0 if reason in ("lost_features", "joint_limit") else 0.0,
+        }
+        reward = float(sum(terms.values()))
+        obs = self._observation(uv, visible)
+        return obs, reward, reason is not None, False, self._info(uv, visible, reason, terms)
+
+    def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> float:
+        if not visible.any():
+            return 2.0
+        size = np.array([self.camera.width, self.camera.height], dtype=float)
+        d = np.linalg.norm((uv[visible] - self._uv_star[visible]) / size, axis=-1)
+        return float(np.mean(d))
+
+    def _info(self, uv, visible, reason, terms) -> dict:
+        t_err, r_err = pose_error(self.robot.camera_pose(), self.T_wc_goal)
+        return {
+            "pose_error_m": float(t_err),
+            "rotation_error_deg": float(np.rad2deg(r_err)),
+            "feature_error": self._feature_error(uv, visible),
+            "visible_count": int(visible.sum()),
+            "lost_points": [int(i) for i in np.flatnonzero(~visible)],
+            "end_reason": reason,
+            "is_success": reason == "success",
+            "reward_terms": terms,
+            "uv": uv,
+            "focal": float(self.camera.f),
+        }
+
+    def render(self):
+        """The camera image (``rgb_array``); the GUI draws itself in ``human`` mode."""
+        if self.render_mode == "rgb_array":
+            return self._last_image if self._last_image is not None else self._render()
+        return None
+
+    def close(self) -> None:
+        """Release the PyBullet client; safe to call twice."""
+        self.world.close()

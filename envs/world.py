@@ -1,0 +1,156 @@
+"""The PyBullet world: one client, bodies by name, the eye-in-hand arm and the target.
+
+``World`` is the only owner of a PyBullet client in the suite; every other piece takes
+its ``client_id``. Bodies are created once (the arm when the world opens, the target
+when it is first set) and moved on reset, never re-loaded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+from scipy.spatial.transform import Rotation
+
+from vsgym._types import Points3, Pose
+from vsgym.targets import Target
+
+__all__ = ["World", "PALETTE_RGBA"]
+
+# Distinct saturated colours of the target's discs (RGBA, 0..1), one per point.
+PALETTE_RGBA: np.ndarray = np.array(
+    [
+        [1.0, 0.0, 0.0, 1.0],
+        [0.0, 0.8, 0.0, 1.0],
+        [0.0, 0.2, 1.0, 1.0],
+        [1.0, 0.85, 0.0, 1.0],
+        [1.0, 0.0, 1.0, 1.0],
+        [0.0, 0.9, 0.9, 1.0],
+        [1.0, 0.45, 0.0, 1.0],
+        [0.55, 0.0, 1.0, 1.0],
+    ]
+)
+
+
+def _pose_to_pybullet(T: Pose) -> tuple[list[float], list[float]]:
+    return list(T[:3, 3]), list(Rotation.from_matrix(T[:3, :3]).as_quat())
+
+
+class World:
+    """A PyBullet client with named bodies.
+
+    Args:
+        gui: open the GUI (``render_mode="human"``) instead of the DIRECT client.
+        timestep: physics step, seconds.
+    """
+
+    def __init__(self, *, gui: bool = False, timestep: float = 1.0 / 240.0) -> None:
+        self.client_id: int = p.connect(p.GUI if gui else p.DIRECT)
+        self.timestep = timestep
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client_id)
+        p.setTimeStep(timestep, physicsClientId=self.client_id)
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client_id)
+        self.bodies: dict[str, int] = {}
+        self._target_key: tuple | None = None
+        self._disc_radius = 0.0
+
+    # --- bodies -----------------------------------------------------------------------
+    def load_urdf(self, name: str, path: str, pose: Pose | None = None, **kwargs) -> int:
+        """Load a URDF once under ``name`` (a second call returns the same body)."""
+        if name in self.bodies:
+            return self.bodies[name]
+        pos, quat = _pose_to_pybullet(np.eye(4) if pose is None else pose)
+        self.bodies[name] = p.loadURDF(
+            path, pos, quat, physicsClientId=self.client_id, **kwargs
+        )
+        return self.bodies[name]
+
+    def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
+        """Build (once per target) the target's discs and board, and place them at T_wt.
+
+        Each point is a thin disc of colour ``PALETTE_RGBA[i]`` facing the target frame's
+        -z axis (towards a camera at the desired pose); a coplanar target sits on a white
+        board, a non-coplanar one has each disc on a grey post reaching the board plane.
+        """
+        key = (target.name, target.points.tobytes(), disc_radius, board)
+        if key != self._target_key:
+            self._remove_target()
+            self._build_target(target, disc_radius, board)
+            self._target_key = key
+        pos, quat = _pose_to_pybullet(T_wt)
+        p.resetBasePositionAndOrientation(
+            self.bodies["target"], pos, quat, physicsClientId=self.client_id
+        )
+
+    def _remove_target(self) -> None:
+        if "target" in self.bodies:
+            p.removeBody(self.bodies.pop("target"), physicsClientId=self.client_id)
+
+    def _build_target(self, target: Target, radius: float, board: bool) -> None:
+        c = self.client_id
+        pts = target.points
+        if len(pts) > len(PALETTE_RGBA):
+            raise ValueError(f"at most {len(PALETTE_RGBA)} coloured points, got {len(pts)}")
+        far_z = pts[:, 2].max() + 0.01  # board plane behind every point (target frame z)
+        thickness = 1e-3
+        shapes, positions = [], []
+        for i, X in enumerate(pts):
+            shapes.append(
+                p.createVisualShape(
+                    p.GEOM_CYLINDER, radius=radius, length=thickness,
+                    rgbaColor=list(PALETTE_RGBA[i]), physicsClientId=c,
+                )
+            )
+            positions.append(list(X))
+            post = far_z - X[2] - thickness
+            if post > 2 * thickness:
+                shapes.append(
+                    p.createVisualShape(
+                        p.GEOM_CYLINDER, radius=0.25 * radius, length=post,
+                        rgbaColor=[0.5, 0.5, 0.5, 1.0], physicsClientId=c,
+                    )
+                )
+                positions.append([X[0], X[1], X[2] + thickness / 2 + post / 2])
+        if board:
+            lo, hi = pts[:, :2].min(axis=0) - 3 * radius, pts[:, :2].max(axis=0) + 3 * radius
+            half = list((hi - lo) / 2) + [0.002]
+            shapes.append(
+                p.createVisualShape(
+                    p.GEOM_BOX, halfExtents=half, rgbaColor=[0.92, 0.92, 0.92, 1.0],
+                    physicsClientId=c,
+                )
+            )
+            positions.append(list((hi + lo) / 2) + [far_z + 0.002])
+        self.bodies["target"] = p.createMultiBody(
+            baseMass=0,
+            linkMasses=[0] * len(shapes),
+            linkCollisionShapeIndices=[-1] * len(shapes),
+            linkVisualShapeIndices=shapes,
+            linkPositions=positions,
+            linkOrientations=[[0, 0, 0, 1]] * len(shapes),
+            linkInertialFramePositions=[[0, 0, 0]] * len(shapes),
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * len(shapes),
+            linkParentIndices=[0] * len(shapes),
+            linkJointTypes=[p.JOINT_FIXED] * len(shapes),
+            linkJointAxis=[[0, 0, 1]] * len(shapes),
+            physicsClientId=c,
+        )
+
+    def target_points_world(self, target: Target, T_wt: Pose) -> Points3:
+        """The target's points in the world frame."""
+        return target.points @ T_wt[:3, :3].T + T_wt[:3, 3]
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` steps."""
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self.client_id)
+
+    def close(self) -> None:
+        """Disconnect; safe to call twice."""
+        if self.client_id >= 0:
+            try:
+                p.disconnect(physicsClientId=self.client_id)
+            except p.error:  # already disconnected
+                pass
+            self.client_id = -1
+            self.bodies.clear()
