@@ -15,13 +15,23 @@ $(VENV)/.core: pyproject.toml | $(BIN)/python
 	$(PIP) install -q -e .
 	touch $@
 
-$(VENV)/.dev: pyproject.toml | $(BIN)/python
-	$(PIP) install -q -e '.[dev]'
+$(VENV)/.envs: pyproject.toml | $(BIN)/python
+	$(PIP) install -q -e '.[envs]'
 	touch $@ $(VENV)/.core
 
-demo: $(VENV)/.core
+# torch first: the CPU build on local disk, so that stable-baselines3 does not pull CUDA
+$(VENV)/.dev: pyproject.toml | $(BIN)/python
+	$(PIP) install -q torch==2.13.0
+	$(PIP) install -q -e '.[envs,train,dev]'
+	touch $@ $(VENV)/.core $(VENV)/.envs
+
+# The main job: one episode of the fisheye env, sphere features detected on the image.
+demo: $(VENV)/.envs
+	$(BIN)/vsgym evaluate --env vsgym/FisheyeServo-v0 --controller sdelta --episodes 1 \
+		--seed 0 --env-kwargs feature_source=detected --out runs/demo \
+		--json runs/demo/summary.json --video runs/demo/fisheye.mp4
 	$(BIN)/vsgym servo --target square --features points --camera pinhole --seed 0 \
-		--out runs/demo --json runs/demo/summary.json
+		--out runs/demo/freecam --json runs/demo/freecam/summary.json
 
 lint: $(VENV)/.dev
 	$(BIN)/ruff check .
@@ -29,7 +39,7 @@ lint: $(VENV)/.dev
 test: $(VENV)/.dev lint
 	$(BIN)/pytest -q
 
-bench: $(VENV)/.core
+bench: $(VENV)/.envs
 	$(BIN)/python benchmarks/bench_freecam.py
 	$(BIN)/python benchmarks/bench_convergence.py
 

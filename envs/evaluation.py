@@ -60,10 +60,12 @@ class EvaluationResult:
             "success_rate": self.success_rate,
             "end_reasons": reasons,
             "final_translation_error_m": {
-                "median": float(np.median(final[:, 0])), "max": float(final[:, 0].max())
+                "median": float(np.median(final[:, 0])),
+                "max": float(final[:, 0].max()),
             },
             "final_rotation_error_deg": {
-                "median": float(np.median(final[:, 1])), "max": float(final[:, 1].max())
+                "median": float(np.median(final[:, 1])),
+                "max": float(final[:, 1].max()),
             },
             "steps_to_converge": {
                 "median": float(np.median(steps)) if len(steps) else None,
@@ -105,28 +107,28 @@ def evaluate_policy(
             obs, info = env.reset(seed=seed + k)
             policy.reset(env)
             model = env.unwrapped.nominal_model
-            pe, uv, focal = [], [], []
-
-            def log(info):
-                pe.append([info["pose_error_m"], info["rotation_error_deg"]])
-                uv.append(info["uv"])
-                focal.append(info["focal"])
-
-            log(info)
+            trace = [info]
             if on_frame:
                 on_frame(env, k)
             done = False
             while not done:
                 obs, _, term, trunc, info = env.step(policy(obs))
-                log(info)
+                trace.append(info)
                 if on_frame:
                     on_frame(env, k)
                 done = term or trunc
             result.episodes.append(
                 EpisodeLog(
-                    seed=seed + k, success=bool(info["is_success"]), end_reason=info["end_reason"],
-                    steps=len(pe) - 1, pose_errors=np.array(pe), uv=np.array(uv),
-                    uv_star=model.uv_star, focal=np.array(focal),
+                    seed=seed + k,
+                    success=bool(info["is_success"]),
+                    end_reason=info["end_reason"],
+                    steps=len(trace) - 1,
+                    pose_errors=np.array(
+                        [[i["pose_error_m"], i["rotation_error_deg"]] for i in trace]
+                    ),
+                    uv=np.array([i["uv"] for i in trace]),
+                    uv_star=model.uv_star,
+                    focal=np.array([i["focal"] for i in trace]),
                 )
             )
     finally:

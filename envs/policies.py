@@ -34,7 +34,9 @@ class AnalyticPolicy:
 
     def __init__(self, controller: str, *, gain: float = 1.0, interaction: str = "current") -> None:
         if controller not in FEATURE_SETS:
-            raise ValueError(f"controller must be one of {', '.join(FEATURE_SETS)}; got {controller!r}")
+            raise ValueError(
+                f"controller must be one of {', '.join(FEATURE_SETS)}; got {controller!r}"
+            )
         self.name = controller
         self.gain = finite_scalar("gain", gain, positive=True)
         self.interaction = interaction
@@ -50,8 +52,12 @@ class AnalyticPolicy:
         feats = make_features(self.name, model.camera, model.target)
         # depths: the nominal ones at the goal, scaled by the apparent size (no oracle)
         self._ibvs = IBVS(
-            feats, model.uv_star, model.depth_star, gain=self.gain,
-            interaction=self.interaction, depth="estimated",
+            feats,
+            model.uv_star,
+            model.depth_star,
+            gain=self.gain,
+            interaction=self.interaction,
+            depth="estimated",
         )
 
     def twist(self, uv: np.ndarray) -> np.ndarray:

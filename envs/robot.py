@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation
 
 from vsgym._checks import choice, float_array
 from vsgym._types import Pose, Twist
-from vsgym.geometry import invert, make_pose
 from vsgym.envs.world import World
+from vsgym.geometry import invert, make_pose
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
@@ -59,7 +59,10 @@ class Robot:
         self.substeps = substeps
         c = world.client_id
         self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True)
-        info = [p.getJointInfo(self.body, j, physicsClientId=c) for j in range(p.getNumJoints(self.body, physicsClientId=c))]
+        info = [
+            p.getJointInfo(self.body, j, physicsClientId=c)
+            for j in range(p.getNumJoints(self.body, physicsClientId=c))
+        ]
         self.joints = [i[0] for i in info if i[2] == p.JOINT_REVOLUTE]
         self.ee_link = self.joints[-1]
         self.lower = np.array([info[j][8] for j in self.joints])
@@ -85,17 +88,26 @@ class Robot:
         for j, qj in zip(self.joints, q):
             p.resetJointState(self.body, j, float(qj), 0.0, physicsClientId=c)
         p.setJointMotorControlArray(
-            self.body, self.joints, p.VELOCITY_CONTROL, targetVelocities=[0.0] * self.n,
-            forces=list(self.max_force), physicsClientId=c,
+            self.body,
+            self.joints,
+            p.VELOCITY_CONTROL,
+            targetVelocities=[0.0] * self.n,
+            forces=list(self.max_force),
+            physicsClientId=c,
         )
 
     def link_pose(self) -> Pose:
         """World pose of the last link (T_w_link)."""
         s = p.getLinkState(
-            self.body, self.ee_link, computeForwardKinematics=True,
+            self.body,
+            self.ee_link,
+            computeForwardKinematics=True,
             physicsClientId=self.world.client_id,
         )
-        return make_pose(Rotation.from_quat(s[5]).as_matrix(), s[4])
+        R = np.reshape(
+            p.getMatrixFromQuaternion(s[5], physicsClientId=self.world.client_id), (3, 3)
+        )
+        return make_pose(R, s[4])
 
     def camera_pose(self) -> Pose:
         """World pose of the camera, T_wc (camera frame x right, y down, z forward)."""
@@ -112,7 +124,12 @@ class Robot:
         q = self.joint_positions() if q is None else q
         zeros = [0.0] * self.n
         lin, ang = p.calculateJacobian(
-            self.body, self.ee_link, list(self.hand_eye[:3, 3]), list(q), zeros, zeros,
+            self.body,
+            self.ee_link,
+            list(self.hand_eye[:3, 3]),
+            list(q),
+            zeros,
+            zeros,
             physicsClientId=self.world.client_id,
         )
         return np.vstack([np.asarray(lin), np.asarray(ang)])
@@ -139,12 +156,18 @@ class Robot:
             self.reset_joints(self.joint_positions() + qd * self.dt)
             return
         p.setJointMotorControlArray(
-            self.body, self.joints, p.VELOCITY_CONTROL, targetVelocities=list(qd),
-            forces=list(self.max_force), physicsClientId=self.world.client_id,
+            self.body,
+            self.joints,
+            p.VELOCITY_CONTROL,
+            targetVelocities=list(qd),
+            forces=list(self.max_force),
+            physicsClientId=self.world.client_id,
         )
         self.world.step(self.substeps)
 
-    def inverse_kinematics(self, T_wc: Pose, q0: np.ndarray | None = None, iters: int = 200) -> tuple[np.ndarray, float]:
+    def inverse_kinematics(
+        self, T_wc: Pose, q0: np.ndarray | None = None, iters: int = 200
+    ) -> tuple[np.ndarray, float]:
         """Joint angles placing the camera at T_wc, and the residual pose error (m + rad).
 
         PyBullet's IK on the last link, refined by a few damped Newton steps on the
@@ -158,10 +181,17 @@ class Robot:
             self.reset_joints(q0)
         q = np.array(
             p.calculateInverseKinematics(
-                self.body, self.ee_link, pos, quat, lowerLimits=list(self.lower),
-                upperLimits=list(self.upper), jointRanges=list(self.upper - self.lower),
-                restPoses=list(self.joint_positions()), maxNumIterations=iters,
-                residualThreshold=1e-6, physicsClientId=c,
+                self.body,
+                self.ee_link,
+                pos,
+                quat,
+                lowerLimits=list(self.lower),
+                upperLimits=list(self.upper),
+                jointRanges=list(self.upper - self.lower),
+                restPoses=list(self.joint_positions()),
+                maxNumIterations=iters,
+                residualThreshold=1e-6,
+                physicsClientId=c,
             )
         )
         q = np.clip(q, self.lower, self.upper)
@@ -175,6 +205,10 @@ class Robot:
             if err < 1e-7:
                 break
             J = self.jacobian(q)
-            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), np.r_[dp, dr]), self.lower, self.upper)
+            q = np.clip(
+                q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), np.r_[dp, dr]),
+                self.lower,
+                self.upper,
+            )
         self.reset_joints(saved)
         return q, err

@@ -162,8 +162,12 @@ class ServoEnv(gym.Env):
         }
         if self.errors["focal"] >= 1 or self.errors["depth"] >= 1:
             raise ValueError("focal_error and depth_error must be < 1 (relative errors)")
-        self.success_translation = finite_scalar("success_translation", success_translation, positive=True)
-        self.success_rotation = np.deg2rad(finite_scalar("success_rotation", success_rotation, positive=True))
+        self.success_translation = finite_scalar(
+            "success_translation", success_translation, positive=True
+        )
+        self.success_rotation = np.deg2rad(
+            finite_scalar("success_rotation", success_rotation, positive=True)
+        )
         self.max_twist = np.array(
             [finite_scalar("max_speed", max_speed, positive=True)] * 3
             + [finite_scalar("max_rotation_speed", max_rotation_speed, positive=True)] * 3
@@ -193,11 +197,14 @@ class ServoEnv(gym.Env):
 
         self.world = World(gui=render_mode == "human")
         self.robot = Robot(self.world, control=control)
-        self.world.set_target(self.target, self.T_wt, disc_radius=self.disc_radius, board=self.target.coplanar)
+        self.world.set_target(
+            self.target, self.T_wt, disc_radius=self.disc_radius, board=self.target.coplanar
+        )
         self.q_goal, err = self.robot.inverse_kinematics(self.T_wc_goal)
         if err > 1e-5:
             raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
         self._renderer = None
+        self._T_wc = self.T_wc_goal
 
         n = self.target.n_points
         self.n_points = n
@@ -215,8 +222,7 @@ class ServoEnv(gym.Env):
         self._last_image: np.ndarray | None = None
 
     # --- helpers ----------------------------------------------------------------------
-    def _points_in_camera(self, T_wc: Pose | None = None) -> np.ndarray:
-        T_wc = self.robot.camera_pose() if T_wc is None else T_wc
+    def _points_in_camera(self, T_wc: Pose) -> np.ndarray:
         return transform_points(invert(T_wc) @ self.T_wt, self.target.points)
 
     def _render(self) -> np.ndarray:
@@ -227,11 +233,11 @@ class ServoEnv(gym.Env):
             cid = self.world.client_id
             self._renderer = FisheyeRenderer(cid, self.camera0) if fisheye else PinholeRenderer(cid)
         if fisheye:
-            return self._renderer.render(self.robot.camera_pose()).rgb
-        return self._renderer.render(self.camera, self.robot.camera_pose()).rgb
+            return self._renderer.render(self._T_wc).rgb
+        return self._renderer.render(self.camera, self._T_wc).rgb
 
-    def _measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current pixels (N, 2) and visibility (N,) of the target points."""
+    def _measure(self, T_wc: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """Current pixels (N, 2) and visibility (N,) of the target points seen from T_wc."""
         self._last_image = None
         if self.feature_source == "detected" or self.obs_mode != "features":
             self._last_image = self._render()
@@ -240,7 +246,7 @@ class ServoEnv(gym.Env):
 
             det = detect_blobs(self._last_image, self._palette_uint8)
             return det.uv, det.found
-        uv, valid = self.camera.project(self._points_in_camera())
+        uv, valid = self.camera.project(self._points_in_camera(T_wc))
         visible = valid & self.camera.in_image(uv)
         if self.pixel_noise > 0:
             uv = uv + self.np_random.normal(0.0, self.pixel_noise, uv.shape)
@@ -254,8 +260,9 @@ class ServoEnv(gym.Env):
 
     def _scaled(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
         size = np.array([self.camera.width, self.camera.height], dtype=float)
-        out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
-        return np.clip(np.nan_to_num(out, nan=0.0), -10, 10)
+        with np.errstate(invalid="ignore"):
+            out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
+        return np.clip(out, -10, 10)
 
     def _observation(self, uv: np.ndarray, visible: np.ndarray):
         focal = 0.0
@@ -290,7 +297,9 @@ class ServoEnv(gym.Env):
         model = dataclasses.replace(cam, **changes)
         X_star = transform_points(invert(self.target.desired_pose), self.target.points)
         depth = model.depth(X_star) * (1 + rng.uniform(-e["depth"], e["depth"], self.n_points))
-        return NominalModel(model, self.target, self._uv_star.copy(), depth, self.max_twist, cam.zoom)
+        return NominalModel(
+            model, self.target, self._uv_star.copy(), depth, self.max_twist, cam.zoom
+        )
 
     # --- Gymnasium API ----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -313,9 +322,11 @@ class ServoEnv(gym.Env):
         else:
             raise RuntimeError("no reachable start pose with the target in view in 200 draws")
         self.robot.reset_joints(q)
-        uv, visible = self._measure()
+        self._T_wc = self.robot.camera_pose()
+        uv, visible = self._measure(self._T_wc)
         self._steps = 0
-        return self._observation(uv, visible), self._info(uv, visible, None, {})
+        errors = pose_error(self._T_wc, self.T_wc_goal)
+        return self._observation(uv, visible), self._info(uv, visible, None, {}, errors)
 
     def step(self, action):
         """Apply a scaled camera twist (and zoom rate) for one control period."""
@@ -330,12 +341,15 @@ class ServoEnv(gym.Env):
             lens = self.camera.zoom
             self.camera = self.camera.zoomed(a[6] * lens.max_rate, self.robot.dt)
         self._steps += 1
-        uv, visible = self._measure()
-        t_err, r_err = pose_error(self.robot.camera_pose(), self.T_wc_goal)
+        self._T_wc = self.robot.camera_pose()
+        uv, visible = self._measure(self._T_wc)
+        t_err, r_err = pose_error(self._T_wc, self.T_wc_goal)
         success = bool(t_err < self.success_translation and r_err < self.success_rotation)
         lost = not visible.all()
         limit = self.robot.at_joint_limit()
-        reason = "success" if success else "lost_features" if lost else "joint_limit" if limit else None
+        reason = (
+            "success" if success else "lost_features" if lost else "joint_limit" if limit else None
+        )
         feat_err = self._feature_error(uv, visible)
         terms = {
             "feature_error": -feat_err,
@@ -345,7 +359,8 @@ class ServoEnv(gym.Env):
         }
         reward = float(sum(terms.values()))
         obs = self._observation(uv, visible)
-        return obs, reward, reason is not None, False, self._info(uv, visible, reason, terms)
+        info = self._info(uv, visible, reason, terms, (t_err, r_err), -terms["feature_error"])
+        return obs, reward, reason is not None, False, info
 
     def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> float:
         if not visible.any():
@@ -354,12 +369,14 @@ class ServoEnv(gym.Env):
         d = np.linalg.norm((uv[visible] - self._uv_star[visible]) / size, axis=-1)
         return float(np.mean(d))
 
-    def _info(self, uv, visible, reason, terms) -> dict:
-        t_err, r_err = pose_error(self.robot.camera_pose(), self.T_wc_goal)
+    def _info(self, uv, visible, reason, terms, errors, feature_error=None) -> dict:
+        t_err, r_err = errors
+        if feature_error is None:
+            feature_error = self._feature_error(uv, visible)
         return {
             "pose_error_m": float(t_err),
             "rotation_error_deg": float(np.rad2deg(r_err)),
-            "feature_error": self._feature_error(uv, visible),
+            "feature_error": feature_error,
             "visible_count": int(visible.sum()),
             "lost_points": [int(i) for i in np.flatnonzero(~visible)],
             "end_reason": reason,

@@ -16,7 +16,7 @@ OUTSIDE_CAMERA = PinholeCamera(240.0, 160.0, 120.0, 320, 240)
 
 
 def _outside_pose() -> np.ndarray:
-    """A fixed camera 1.3 m from the arm, looking at its workspace (camera frame x right, y down)."""
+    """A fixed camera 1.5 m from the arm, looking at its workspace (x right, y down)."""
     eye, at = np.array([1.2, -0.9, 0.9]), np.array([0.25, 0.0, 0.3])
     z = (at - eye) / np.linalg.norm(at - eye)
     x = np.cross(z, [0.0, 0.0, 1.0])

@@ -60,9 +60,7 @@ class World:
         if name in self.bodies:
             return self.bodies[name]
         pos, quat = _pose_to_pybullet(np.eye(4) if pose is None else pose)
-        self.bodies[name] = p.loadURDF(
-            path, pos, quat, physicsClientId=self.client_id, **kwargs
-        )
+        self.bodies[name] = p.loadURDF(path, pos, quat, physicsClientId=self.client_id, **kwargs)
         return self.bodies[name]
 
     def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
@@ -97,8 +95,11 @@ class World:
         for i, X in enumerate(pts):
             shapes.append(
                 p.createVisualShape(
-                    p.GEOM_CYLINDER, radius=radius, length=thickness,
-                    rgbaColor=list(PALETTE_RGBA[i]), physicsClientId=c,
+                    p.GEOM_CYLINDER,
+                    radius=radius,
+                    length=thickness,
+                    rgbaColor=list(PALETTE_RGBA[i]),
+                    physicsClientId=c,
                 )
             )
             positions.append(list(X))
@@ -106,8 +107,11 @@ class World:
             if post > 2 * thickness:
                 shapes.append(
                     p.createVisualShape(
-                        p.GEOM_CYLINDER, radius=0.25 * radius, length=post,
-                        rgbaColor=[0.5, 0.5, 0.5, 1.0], physicsClientId=c,
+                        p.GEOM_CYLINDER,
+                        radius=0.25 * radius,
+                        length=post,
+                        rgbaColor=[0.5, 0.5, 0.5, 1.0],
+                        physicsClientId=c,
                     )
                 )
                 positions.append([X[0], X[1], X[2] + thickness / 2 + post / 2])
@@ -116,7 +120,9 @@ class World:
             half = list((hi - lo) / 2) + [0.002]
             shapes.append(
                 p.createVisualShape(
-                    p.GEOM_BOX, halfExtents=half, rgbaColor=[0.92, 0.92, 0.92, 1.0],
+                    p.GEOM_BOX,
+                    halfExtents=half,
+                    rgbaColor=[0.92, 0.92, 0.92, 1.0],
                     physicsClientId=c,
                 )
             )

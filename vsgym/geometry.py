@@ -39,8 +39,10 @@ def skew(w: FloatArray) -> FloatArray:
 
 def make_pose(R: FloatArray, t: FloatArray) -> Pose:
     """Homogeneous transforms from rotation matrices (..., 3, 3) and translations (..., 3)."""
-    R = float_array("R", R, (3, 3))
-    t = float_array("t", t, (3,))
+    R = np.asarray(R, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,):
+        raise ValueError(f"make_pose needs R (..., 3, 3) and t (..., 3), got {R.shape}, {t.shape}")
     shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
     T = np.zeros(shape + (4, 4))
     T[..., :3, :3] = R
@@ -58,7 +60,7 @@ def pose_from_rotvec(rotvec: FloatArray, t: FloatArray) -> Pose:
 
 def invert(T: Pose) -> Pose:
     """Inverse of homogeneous transforms: (R, t)^-1 = (R^T, -R^T t)."""
-    T = float_array("T", T, (4, 4))
+    T = np.asarray(T, dtype=float)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     return make_pose(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
 
@@ -109,8 +111,14 @@ def pose_error(T: Pose, T_ref: Pose) -> tuple[FloatArray, FloatArray]:
     """
     D = invert(T_ref) @ np.asarray(T, dtype=float)
     trans = np.linalg.norm(D[..., :3, 3], axis=-1)
-    angle = Rotation.from_matrix(D[..., :3, :3].reshape(-1, 3, 3)).magnitude()
-    return trans, angle.reshape(trans.shape)
+    R = D[..., :3, :3]
+    # atan2(sin, cos) of the rotation angle: accurate at every angle, 0 and pi included
+    axis = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    sin = 0.5 * np.linalg.norm(axis, axis=-1)
+    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    return trans, np.arctan2(sin, cos)
 
 
 def adjoint(T: Pose) -> FloatArray:

@@ -179,15 +179,27 @@ def plot_episodes(
             ax.plot(tr[:, j, 0], tr[:, j, 1], lw=0.8, color=f"C{j}")
             ax.plot(tr[0, j, 0], tr[0, j, 1], "o", mfc="none", color=f"C{j}", ms=4)
     ax.plot(uv_star[:, 0], uv_star[:, 1], "k*", ms=9)
-    ax.set(title=f"image trajectories ({min(len(uv), max_trajectories)} episodes)",
-           xlabel="u (px)", ylabel="v (px)", xlim=(-0.05 * w, 1.05 * w), ylim=(1.05 * h, -0.05 * h))
+    ax.set(
+        title=f"image trajectories ({min(len(uv), max_trajectories)} episodes)",
+        xlabel="u (px)",
+        ylabel="v (px)",
+        xlim=(-0.05 * w, 1.05 * w),
+        ylim=(1.05 * h, -0.05 * h),
+    )
     ax.set_aspect("equal")
-    for ax, col, label, scale in ((axes[1], 0, "translation error (mm)", 1e3),
-                                  (axes[2], 1, "rotation error (deg)", 1.0)):
+    for ax, col, label, scale in (
+        (axes[1], 0, "translation error (mm)", 1e3),
+        (axes[2], 1, "rotation error (deg)", 1.0),
+    ):
         for pe, ok in zip(pose_errors, success):
             t = np.arange(len(pe)) * dt
-            ax.semilogy(t, np.maximum(pe[:, col] * scale, 1e-6), color="tab:green" if ok else "tab:red",
-                        lw=0.7, alpha=0.6)
+            ax.semilogy(
+                t,
+                np.maximum(pe[:, col] * scale, 1e-6),
+                color="tab:green" if ok else "tab:red",
+                lw=0.7,
+                alpha=0.6,
+            )
         ax.set(xlabel="time (s)", ylabel=label, title=label.split(" (")[0] + " (green: success)")
         ax.grid(True, alpha=0.3)
     fig.suptitle(title)

@@ -35,7 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for evaluate.png")
-    p.add_argument("--video", type=Path, default=None, help="video of the first episode (.mp4/.gif)")
+    p.add_argument(
+        "--video", type=Path, default=None, help="video of the first episode (.mp4/.gif)"
+    )
     p.set_defaults(func=run)
 
 
@@ -62,8 +64,13 @@ def run(args: argparse.Namespace) -> int:
                 frames.append(grab_frame(env))
 
     result = evaluate_policy(
-        args.env, policy, args.episodes, seed=args.seed, env_kwargs=env_kwargs,
-        progress=True, on_frame=on_frame,
+        args.env,
+        policy,
+        args.episodes,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        progress=True,
+        on_frame=on_frame,
     )
     summary = result.summary()
     print(
@@ -87,8 +94,12 @@ def run(args: argparse.Namespace) -> int:
         env.close()
         eps = result.episodes
         fig = plot_episodes(
-            [e.uv for e in eps], eps[0].uv_star, [e.pose_errors for e in eps],
-            [e.success for e in eps], (cam.width, cam.height), dt=dt,
+            [e.uv for e in eps],
+            eps[0].uv_star,
+            [e.pose_errors for e in eps],
+            [e.success for e in eps],
+            (cam.width, cam.height),
+            dt=dt,
             title=f"{args.controller} on {args.env}: {100 * result.success_rate:.0f} % success",
         )
         print(f"  figure: {save_figure(fig, Path(args.out) / 'evaluate.png', dpi=100)}")

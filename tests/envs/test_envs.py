@@ -1,0 +1,154 @@
+"""Invariants over every registered env id (dm_control / ManiSkill style)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import vsgym.envs
+from vsgym.envs import ENV_IDS
+from vsgym.envs.policies import AnalyticPolicy
+
+FAST = {"control": "kinematic"}
+
+
+@pytest.fixture(params=ENV_IDS)
+def env_id(request):
+    return request.param
+
+
+def test_ids_are_registered_with_a_time_limit():
+    assert set(ENV_IDS) == {"vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0"}
+    for eid in ENV_IDS:
+        assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
+
+
+def test_gymnasium_env_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_sb3_env_checker(env_id):
+    env = gym.make(env_id)
+    sb3_check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def test_observations_in_space_and_reward_terms(env_id):
+    env = gym.make(env_id)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for _ in range(15):
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs) and np.isfinite(reward)
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        for key in (
+            "pose_error_m",
+            "rotation_error_deg",
+            "feature_error",
+            "visible_count",
+            "lost_points",
+            "end_reason",
+        ):
+            assert key in info
+        if term or trunc:
+            break
+    env.close()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_actions_raise(env_id, bad):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    action[2] = bad
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        env.step(action)
+    with pytest.raises(ValueError, match="action must have shape"):
+        env.step(np.zeros(3))
+    env.close()
+
+
+def test_same_seed_same_episode(env_id):
+    rollouts = []
+    for _ in range(2):
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=11)
+        actions = np.random.default_rng(0).uniform(-0.3, 0.3, (10,) + env.action_space.shape)
+        trace = [obs]
+        for a in actions:
+            trace.append(env.step(a.astype(np.float32))[0])
+        rollouts.append(np.array(trace))
+        env.close()
+    np.testing.assert_array_equal(rollouts[0], rollouts[1])
+
+
+def test_async_vector_env_steps():
+    envs = gym.make_vec("vsgym/PinholeServo-v0", num_envs=2, vectorization_mode="async")
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (2, 21)
+    obs, rew, term, trunc, info = envs.step(np.zeros((2, 6), dtype=np.float32))
+    assert obs.shape == (2, 21) and rew.shape == (2,)
+    envs.close()
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="obs_mode must be one of"):
+        gym.make("vsgym/PinholeServo-v0", obs_mode="pixels")
+    with pytest.raises(ValueError, match="zoom is available for the pinhole camera only"):
+        gym.make("vsgym/FisheyeServo-v0", zoom=True)
+    with pytest.raises(ValueError, match="target must be one of"):
+        gym.make("vsgym/PinholeServo-v0", target="cube")
+
+
+def test_close_twice():
+    env = gym.make("vsgym/PinholeServo-v0")
+    env.close()
+    env.close()
+
+
+def test_nominal_model_carries_the_calibration_errors():
+    env = gym.make(
+        "vsgym/FisheyeServo-v0", focal_error=0.2, pp_error=10.0, xi_error=0.1, depth_error=0.1
+    )
+    env.reset(seed=5)
+    u = env.unwrapped
+    m = u.nominal_model
+    true = u.camera0
+    assert m.camera.f != true.f and abs(m.camera.f / true.f - 1) <= 0.2
+    assert abs(m.camera.u0 - true.u0) <= 10 and abs(m.camera.xi - true.xi) <= 0.1
+    env.reset(seed=6)
+    assert u.nominal_model.camera.f != m.camera.f  # drawn anew each episode
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "env_id, controller",
+    [
+        ("vsgym/FisheyeServo-v0", "sdelta"),
+        ("vsgym/PinholeServo-v0", "points"),
+    ],
+)
+def test_analytic_controllers_reach_the_goal(env_id, controller):
+    env = gym.make(env_id, **FAST)
+    policy = AnalyticPolicy(controller)
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        policy.reset(env)
+        for _ in range(300):
+            obs, _, term, trunc, info = env.step(policy(obs))
+            if term or trunc:
+                break
+        assert info["end_reason"] == "success", (seed, info)
+    env.close()
+
+
+def test_zero_twist_keeps_the_camera_still():
+    env = gym.make("vsgym/PinholeServo-v0")
+    obs, info = env.reset(seed=2)
+    for _ in range(5):
+        obs2, *_, info2 = env.step(np.zeros(6, dtype=np.float32))
+    assert info2["pose_error_m"] == pytest.approx(info["pose_error_m"], abs=2e-4)
+    env.close()
