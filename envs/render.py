@@ -1,0 +1,449 @@
+"""Camera images from a PyBullet client: a pinhole renderer built from K, and a fisheye one.
+
+The pinhole renderer turns the intrinsics of a ``PinholeCamera`` (focal length, off-centre
+principal point, aspect ratio, skew) into an OpenGL projection matrix and the camera pose
+``T_wc`` into a view matrix, so that a rendered point lands where ``camera.project`` puts it,
+to a small fraction of a pixel (pixel (i, j) covers [j, j + 1) x [i, i + 1), its centre is
+(j + 0.5, i + 0.5)).
+
+The fisheye renderer images the unified model (``UnifiedCamera``) through a cube map: it
+renders the 90-degree pinhole faces that the field of view needs and maps them into the
+fisheye image with one lookup table computed once; pixels that are no ray of the model
+are black.
+
+Back ends: PyBullet's TinyRenderer (CPU, no window) or its EGL plugin (OpenGL, here Mesa
+llvmpipe). The EGL plugin replaces TinyRenderer for *every* image of the client it is
+loaded into and only draws bodies created after it was loaded, so the choice is per client
+and made when the world is built: call ``load_egl`` right after connecting and before
+loading any body (``prefers_egl`` says whether an image size is worth it). Measured on a
+2-core machine: TinyRenderer draws a 128x128 view in about 1 ms plus the scene's cost;
+EGL has a floor of 10-20 ms per image and wins only from about 512 px up.
+
+Conventions: camera frame x right, y down, z forward; ``T_wc`` maps camera-frame
+coordinates into the world frame. No function here creates a PyBullet client.
+"""
+
+from __future__ import annotations
+
+import pkgutil
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pybullet as p
+
+from vsgym._checks import choice, finite_scalar, float_array, positive_int
+from vsgym._types import FloatArray, Pose
+from vsgym.cameras import Camera, PinholeCamera, UnifiedCamera
+from vsgym.geometry import invert
+
+__all__ = [
+    "RenderedImage",
+    "PinholeRenderer",
+    "FisheyeRenderer",
+    "renderer_for",
+    "egl_available",
+    "load_egl",
+    "egl_loaded",
+    "prefers_egl",
+    "EGL_MIN_SIZE",
+    "CUBE_FACES",
+]
+
+Backend = Literal["tiny", "egl"]
+
+EGL_MIN_SIZE = 512
+"""Image side (pixels) from which EGL beats TinyRenderer on this kind of machine."""
+
+# OpenGL's camera looks along -z with y up; ours looks along +z with y down.
+_GL_FROM_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
+
+# Shift of the principal point (pixels) that makes each back end's rasterizer agree with
+# the pixel-centre convention: TinyRenderer samples pixel (i, j) at (j, i + 1) of the
+# continuous image, OpenGL at its centre (j + 0.5, i + 0.5). Measured, see the tests.
+_PIXEL_SHIFT: dict[str, tuple[float, float]] = {"tiny": (-0.5, 0.5), "egl": (0.0, 0.0)}
+
+_EGL_PLUGINS: dict[int, int] = {}
+"""EGL plugin id per PyBullet client id, for the clients this module loaded it into."""
+
+
+@dataclass(frozen=True)
+class RenderedImage:
+    """One camera image with the intrinsics and the pose it was taken with.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 colour image, row 0 at the top.
+        depth: (H, W) float32 metres, or None unless asked: the camera-frame z of the
+            surface seen through each pixel for a pinhole camera, its range (distance from
+            the centre) for a fisheye camera; ``far`` where no surface is hit and 0 at
+            fisheye pixels that are no ray of the model.
+        camera: the camera model (``PinholeCamera`` or ``UnifiedCamera``).
+        pose: (4, 4) ``T_wc``, the camera pose in the world frame (camera frame x right,
+            y down, z forward).
+        backend: which renderer drew it, ``"tiny"`` or ``"egl"``.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray | None
+    camera: Camera
+    pose: np.ndarray
+    backend: str = "tiny"
+
+
+# --- back ends --------------------------------------------------------------------------
+def egl_available() -> bool:
+    """Whether PyBullet's EGL renderer plugin is installed (it may still fail to load)."""
+    return pkgutil.get_loader("eglRenderer") is not None
+
+
+def egl_loaded(client_id: int) -> bool:
+    """Whether ``load_egl`` loaded the EGL plugin into this client."""
+    return client_id in _EGL_PLUGINS
+
+
+def load_egl(client_id: int) -> bool:
+    """Load the EGL renderer plugin into a client, once; return whether it is loaded.
+
+    Call it before creating any body: the plugin only draws bodies created after it
+    was loaded, and from then on it draws every image of the client (TinyRenderer is
+    no longer reachable there).
+
+    Raises:
+        TypeError: ``client_id`` is not an integer.
+        RuntimeError: the client already holds bodies.
+    """
+    client_id = _client(client_id)
+    if client_id in _EGL_PLUGINS:
+        return True
+    loader = pkgutil.get_loader("eglRenderer")
+    if loader is None:
+        return False
+    if p.getNumBodies(physicsClientId=client_id) > 0:
+        raise RuntimeError(
+            f"load_egl must run before any body is created; client {client_id} holds "
+            f"{p.getNumBodies(physicsClientId=client_id)} bodies, which EGL would not draw"
+        )
+    plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=client_id)
+    if plugin < 0:
+        return False
+    _EGL_PLUGINS[client_id] = plugin
+    return True
+
+
+def prefers_egl(width: int, height: int) -> bool:
+    """Whether EGL is installed and an image of this size is worth it (>= 512 px)."""
+    return max(width, height) >= EGL_MIN_SIZE and egl_available()
+
+
+def _client(client_id: int) -> int:
+    if isinstance(client_id, bool) or not isinstance(client_id, (int, np.integer)):
+        raise TypeError(f"client_id must be a PyBullet client id (int), got {client_id!r}")
+    if client_id < 0 or not p.isConnected(physicsClientId=int(client_id)):
+        raise ValueError(f"client_id {client_id!r} is not a connected PyBullet client")
+    return int(client_id)
+
+
+# --- matrices ---------------------------------------------------------------------------
+def view_matrix(T_wc: Pose) -> FloatArray:
+    """OpenGL view matrix (4x4, row-major) of a camera at pose ``T_wc``.
+
+    It maps world coordinates to OpenGL eye coordinates (x right, y up, looking along -z)
+    of the camera whose frame is x right, y down, z forward.
+    """
+    T_wc = float_array("T_wc", T_wc, (4, 4))
+    if T_wc.ndim != 2:
+        raise ValueError(f"T_wc must be one (4, 4) pose, got shape {T_wc.shape}")
+    R = T_wc[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise ValueError("T_wc must hold a rotation matrix in its upper-left 3x3 block")
+    return _GL_FROM_CAMERA @ invert(T_wc)
+
+
+def projection_matrix(
+    camera: PinholeCamera, near: float, far: float, shift: tuple[float, float] = (0.0, 0.0)
+) -> FloatArray:
+    """OpenGL projection matrix (4x4, row-major) of a pinhole camera's K and image size.
+
+    With eye coordinates X_gl = (X, -Y, -Z) of a camera-frame point (X, Y, Z), clip
+    coordinates divided by w = Z give NDC x = 2u / W - 1 and y = 1 - 2v / H, where
+    (u, v) = K (X/Z, Y/Z, 1) with K = [[f, s f, u0], [0, a f, v0], [0, 0, 1]]; depth maps
+    [near, far] to [-1, 1] as in ``gluPerspective``.
+
+    Args:
+        camera: the pinhole camera (focal, principal point, aspect, skew, image size).
+        near: near clipping distance along the optical axis, metres.
+        far: far clipping distance along the optical axis, metres.
+        shift: added to (u0, v0) to match a rasterizer's pixel sampling.
+    """
+    W, H = camera.width, camera.height
+    f, s, a = camera.f, camera.skew, camera.aspect
+    u0, v0 = camera.u0 + shift[0], camera.v0 + shift[1]
+    P = np.zeros((4, 4))
+    P[0, 0] = 2.0 * f / W
+    P[0, 1] = -2.0 * s * f / W
+    P[0, 2] = 1.0 - 2.0 * u0 / W
+    P[1, 1] = 2.0 * a * f / H
+    P[1, 2] = 2.0 * v0 / H - 1.0
+    P[2, 2] = -(far + near) / (far - near)
+    P[2, 3] = -2.0 * far * near / (far - near)
+    P[3, 2] = -1.0
+    return P
+
+
+def _gl_list(M: FloatArray) -> list[float]:
+    """A row-major 4x4 matrix as the column-major list of 16 floats that PyBullet takes."""
+    return M.T.reshape(16).tolist()
+
+
+def _check_range(near: float, far: float) -> tuple[float, float]:
+    near = finite_scalar("near", near, positive=True)
+    far = finite_scalar("far", far, positive=True)
+    if far <= near:
+        raise ValueError(f"far must be > near, got near={near}, far={far}")
+    return near, far
+
+
+# --- pinhole ----------------------------------------------------------------------------
+class PinholeRenderer:
+    """Renders pinhole camera images from a PyBullet client.
+
+    Args:
+        client_id: the PyBullet client to draw (DIRECT: no window is created).
+        near, far: clipping distances along the optical axis, metres.
+        renderer: ``"tiny"`` (TinyRenderer), ``"egl"`` (the EGL plugin, which must have
+            been loaded into the client with ``load_egl``) or ``"auto"`` (EGL where it is
+            loaded into the client, TinyRenderer otherwise).
+
+    Raises:
+        ValueError: an unknown renderer, a bad range, ``"egl"`` on a client without the
+            plugin, or ``"tiny"`` on a client with it (the plugin replaces TinyRenderer).
+    """
+
+    def __init__(
+        self,
+        client_id: int,
+        *,
+        near: float = 0.01,
+        far: float = 10.0,
+        renderer: Literal["tiny", "egl", "auto"] = "auto",
+    ) -> None:
+        self.client_id = _client(client_id)
+        self.near, self.far = _check_range(near, far)
+        choice("renderer", renderer, ("tiny", "egl", "auto"))
+        has_egl = egl_loaded(self.client_id)
+        if renderer == "egl" and not has_egl:
+            raise ValueError(
+                f"renderer='egl' needs the EGL plugin in client {self.client_id}: call "
+                "load_egl(client_id) before creating bodies (egl_available() says if it exists)"
+            )
+        if renderer == "tiny" and has_egl:
+            raise ValueError(
+                f"renderer='tiny' is unavailable in client {self.client_id}: the EGL plugin "
+                "loaded there draws all its images"
+            )
+        self.backend: Backend = "egl" if has_egl else "tiny"
+        self._flag = p.ER_BULLET_HARDWARE_OPENGL if has_egl else p.ER_TINY_RENDERER
+        self._proj_cache: tuple[PinholeCamera, list[float]] | None = None
+
+    def render(self, camera: PinholeCamera, T_wc: Pose, *, depth: bool = False) -> RenderedImage:
+        """Render the view of ``camera`` at pose ``T_wc`` (camera frame in the world).
+
+        Args:
+            camera: intrinsics and image size (skew and off-centre principal point allowed).
+            T_wc: (4, 4) camera pose in the world frame (x right, y down, z forward).
+            depth: also return the depth image (metres along the optical axis).
+
+        Raises:
+            TypeError: ``camera`` is not a ``PinholeCamera``.
+            ValueError: ``T_wc`` is not a rigid pose.
+        """
+        if not isinstance(camera, PinholeCamera):
+            raise TypeError(
+                f"camera must be a PinholeCamera, got {type(camera).__name__} "
+                "(use FisheyeRenderer or renderer_for for a UnifiedCamera)"
+            )
+        view = view_matrix(T_wc)
+        rgba, zbuf = self._draw(camera, view)
+        rgb = np.ascontiguousarray(rgba[..., :3])
+        dep = self._metres(zbuf) if depth else None
+        return RenderedImage(rgb, dep, camera, np.array(T_wc, dtype=float), self.backend)
+
+    def _projection(self, camera: PinholeCamera) -> list[float]:
+        if self._proj_cache is None or self._proj_cache[0] != camera:
+            P = projection_matrix(camera, self.near, self.far, _PIXEL_SHIFT[self.backend])
+            self._proj_cache = (camera, _gl_list(P))
+        return self._proj_cache[1]
+
+    def _draw(self, camera: PinholeCamera, view: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw RGBA (H, W, 4) uint8 and z-buffer (H, W) float32 in [0, 1]."""
+        W, H = camera.width, camera.height
+        _, _, rgba, zbuf, _ = p.getCameraImage(
+            W,
+            H,
+            viewMatrix=_gl_list(view),
+            projectionMatrix=self._projection(camera),
+            renderer=self._flag,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client_id,
+        )
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(H, W, 4)
+        zbuf = np.asarray(zbuf, dtype=np.float32).reshape(H, W)
+        return rgba, zbuf
+
+    def _metres(self, zbuf: np.ndarray) -> np.ndarray:
+        """Camera-frame z (metres) from the OpenGL z-buffer: n f / (f - (f - n) z)."""
+        n, f = self.near, self.far
+        return (n * f / (f - (f - n) * zbuf.astype(np.float64))).astype(np.float32)
+
+
+# --- fisheye ----------------------------------------------------------------------------
+def _face_rotations() -> dict[str, FloatArray]:
+    """R_cf of each cube face: the columns are the face camera's x, y, z in the camera frame.
+
+    Every face is a camera of our convention (x right, y down, z forward) looking along
+    one axis of the fisheye camera frame.
+    """
+    axes = {
+        "+z": ((1, 0, 0), (0, 1, 0)),
+        "+x": ((0, 0, -1), (0, 1, 0)),
+        "-x": ((0, 0, 1), (0, 1, 0)),
+        "+y": ((1, 0, 0), (0, 0, -1)),
+        "-y": ((1, 0, 0), (0, 0, 1)),
+        "-z": ((-1, 0, 0), (0, 1, 0)),
+    }
+    out = {}
+    for name, (x, y) in axes.items():
+        x, y = np.array(x, float), np.array(y, float)
+        out[name] = np.column_stack([x, y, np.cross(x, y)])
+    return out
+
+
+CUBE_FACES: dict[str, FloatArray] = _face_rotations()
+"""Rotation R_cf (face frame into camera frame) of the six cube faces, by viewing axis."""
+
+
+class FisheyeRenderer:
+    """Renders unified-model (fisheye) images through a cube map and one lookup table.
+
+    At construction it lifts every pixel centre of ``camera`` to its ray, keeps the cube
+    faces that some valid ray hits (five for xi = 1.71 on 640x480 with f = 723: the field
+    reaches about 125 degrees off axis) and stores one table from fisheye pixel to
+    (face, row, col), nearest sample. ``render`` draws those faces as 90-degree pinhole
+    images of ``face_size`` pixels and remaps them with a single gather; pixels that are
+    no ray of the model (outside ``camera.valid_mask()``) are black.
+
+    Args:
+        client_id: the PyBullet client to draw.
+        camera: the fisheye camera (``UnifiedCamera``; its intrinsics are fixed here).
+        face_size: side of the square cube faces, pixels. Sharper faces cost more: match
+            the fisheye's resolution near the axis, about f / (1 + xi) px per radian
+            against face_size / 2 for the faces.
+        near, far: clipping distances along each face's axis, metres.
+
+    Raises:
+        TypeError: ``camera`` is not a ``UnifiedCamera``.
+        ValueError: bad ``face_size``, ``near`` or ``far``.
+    """
+
+    def __init__(
+        self,
+        client_id: int,
+        camera: UnifiedCamera,
+        *,
+        face_size: int = 128,
+        near: float = 0.01,
+        far: float = 10.0,
+    ) -> None:
+        if not isinstance(camera, UnifiedCamera):
+            raise TypeError(
+                f"camera must be a UnifiedCamera, got {type(camera).__name__} "
+                "(use PinholeRenderer for a PinholeCamera)"
+            )
+        self.camera = camera
+        self.face_size = positive_int("face_size", face_size)
+        self._pinhole = PinholeRenderer(client_id, near=near, far=far)
+        self.client_id, self.backend = self._pinhole.client_id, self._pinhole.backend
+        n = self.face_size
+        self.face_camera = PinholeCamera(n / 2, n / 2, n / 2, n, n)
+        self.valid = camera.valid_mask()
+        self.faces, self._lut, self._range_scale = self._lookup()
+        self._rotations = [CUBE_FACES[name] for name in self.faces]
+        self._rgba = np.zeros(len(self.faces) * n * n + 1, dtype=np.uint32)  # last: black
+        self._zbuf = np.ones(len(self.faces) * n * n + 1, dtype=np.float32)
+
+    def _lookup(self) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+        """The faces needed, the flat gather index (H, W) and range / z per pixel."""
+        cam, n = self.camera, self.face_size
+        u, v = np.meshgrid(np.arange(cam.width) + 0.5, np.arange(cam.height) + 0.5)
+        rays, _ = cam.lift(np.stack([u, v], axis=-1)[self.valid])
+        names = list(CUBE_FACES)
+        R = np.stack([CUBE_FACES[k] for k in names])  # (6, 3, 3)
+        local = np.einsum("kji,mj->mki", R, rays)  # (M, 6, 3): each ray in each face frame
+        face = np.argmax(local[..., 2], axis=1)
+        used = np.unique(face)
+        d = local[np.arange(len(rays)), face]  # (M, 3), d_z >= 1/sqrt(3)
+        xy = d[:, :2] / d[:, 2:]
+        uv = self.face_camera.to_pixels(xy)
+        col = np.clip(np.floor(uv[:, 0]), 0, n - 1).astype(np.intp)
+        row = np.clip(np.floor(uv[:, 1]), 0, n - 1).astype(np.intp)
+        slot = np.searchsorted(used, face)  # face index among the rendered ones
+        lut = np.full(self.valid.shape, len(used) * n * n, dtype=np.intp)
+        lut[self.valid] = (slot * n + row) * n + col
+        scale = np.zeros(self.valid.shape, dtype=np.float32)
+        scale[self.valid] = np.linalg.norm(d, axis=1) / d[:, 2]
+        return tuple(names[k] for k in used), lut, scale
+
+    def render(self, T_wc: Pose, *, depth: bool = False) -> RenderedImage:
+        """Render the fisheye view at pose ``T_wc`` (camera frame in the world).
+
+        Args:
+            T_wc: (4, 4) camera pose in the world frame (x right, y down, z forward).
+            depth: also return the range image (metres from the camera centre).
+
+        Raises:
+            ValueError: ``T_wc`` is not a rigid pose.
+        """
+        view_c = view_matrix(T_wc)  # validates T_wc
+        n2 = self.face_size**2
+        for k, R_cf in enumerate(self._rotations):
+            T_cf = np.eye(4)
+            T_cf[:3, :3] = R_cf
+            # view of the face = GL_from_face @ T_fc @ T_cw, T_fc = T_cf^-1
+            view = _GL_FROM_CAMERA @ invert(T_cf) @ _GL_FROM_CAMERA @ view_c
+            rgba, zbuf = self._pinhole._draw(self.face_camera, view)
+            self._rgba[k * n2 : (k + 1) * n2] = rgba.reshape(-1).view(np.uint32)
+            if depth:
+                self._zbuf[k * n2 : (k + 1) * n2] = zbuf.reshape(-1)
+        rgb = self.remap(self._rgba)
+        dep = None
+        if depth:
+            dep = self._pinhole._metres(self._zbuf[self._lut]) * self._range_scale
+        return RenderedImage(rgb, dep, self.camera, np.array(T_wc, dtype=float), self.backend)
+
+    def remap(self, faces_rgba: np.ndarray) -> np.ndarray:
+        """Fisheye RGB (H, W, 3) uint8 from the stacked faces' RGBA packed as uint32.
+
+        ``faces_rgba`` is the flat (n_faces * face_size**2 + 1) uint32 array of the faces
+        in ``self.faces`` order, row-major, followed by one black entry for invalid pixels.
+        """
+        packed = faces_rgba[self._lut]
+        return packed.view(np.uint8).reshape(*self._lut.shape, 4)[..., :3]
+
+
+# --- factory ----------------------------------------------------------------------------
+def renderer_for(client_id: int, camera: Camera, **kw) -> PinholeRenderer | FisheyeRenderer:
+    """The renderer for a camera model: ``PinholeRenderer`` or ``FisheyeRenderer``.
+
+    Keyword arguments go to the renderer's constructor (``near``, ``far``, and
+    ``renderer`` for a pinhole, ``face_size`` for a fisheye).
+
+    Raises:
+        TypeError: ``camera`` is neither a ``PinholeCamera`` nor a ``UnifiedCamera``.
+    """
+    if isinstance(camera, UnifiedCamera):
+        return FisheyeRenderer(client_id, camera, **kw)
+    if isinstance(camera, PinholeCamera):
+        return PinholeRenderer(client_id, **kw)
+    raise TypeError(
+        f"camera must be a PinholeCamera or a UnifiedCamera, got {type(camera).__name__}"
+    )
