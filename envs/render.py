@@ -47,6 +47,7 @@ __all__ = [
     "egl_loaded",
     "prefers_egl",
     "EGL_MIN_SIZE",
+    "EGL_MAX_SIZE",
     "CUBE_FACES",
 ]
 
@@ -54,6 +55,10 @@ Backend = Literal["tiny", "egl"]
 
 EGL_MIN_SIZE = 512
 """Image side (pixels) from which EGL beats TinyRenderer on this kind of machine."""
+
+EGL_MAX_SIZE = (1024, 768)
+"""Largest (width, height) that the EGL plugin draws exactly: it renders into a window of
+this size and resamples bigger images (measured: half-pixel shifts beyond it)."""
 
 # OpenGL's camera looks along -z with y up; ours looks along +z with y down.
 _GL_FROM_CAMERA = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -263,6 +268,13 @@ class PinholeRenderer:
                 "(use FisheyeRenderer or renderer_for for a UnifiedCamera)"
             )
         view = view_matrix(T_wc)
+        if self.backend == "egl" and (
+            camera.width > EGL_MAX_SIZE[0] or camera.height > EGL_MAX_SIZE[1]
+        ):
+            raise ValueError(
+                f"the EGL plugin draws at most {EGL_MAX_SIZE[0]}x{EGL_MAX_SIZE[1]} exactly, "
+                f"got a {camera.width}x{camera.height} camera"
+            )
         rgba, zbuf = self._draw(camera, view)
         rgb = np.ascontiguousarray(rgba[..., :3])
         dep = self._metres(zbuf) if depth else None
@@ -363,6 +375,10 @@ class FisheyeRenderer:
         self.face_size = positive_int("face_size", face_size)
         self._pinhole = PinholeRenderer(client_id, near=near, far=far)
         self.client_id, self.backend = self._pinhole.client_id, self._pinhole.backend
+        if self.backend == "egl" and self.face_size > min(EGL_MAX_SIZE):
+            raise ValueError(
+                f"face_size must be <= {min(EGL_MAX_SIZE)} with the EGL plugin, got {face_size}"
+            )
         n = self.face_size
         self.face_camera = PinholeCamera(n / 2, n / 2, n / 2, n, n)
         self.valid = camera.valid_mask()
