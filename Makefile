@@ -39,9 +39,16 @@ lint: $(VENV)/.dev
 test: $(VENV)/.dev lint
 	$(BIN)/pytest -q
 
-bench: $(VENV)/.envs
-	$(BIN)/python benchmarks/bench_freecam.py
-	$(BIN)/python benchmarks/bench_convergence.py
+# Benchmarks run in their own environment, with panda-gym as the reference.
+.venv-bench/.ok: pyproject.toml
+	$(PYTHON) -m venv .venv-bench
+	.venv-bench/bin/python -m pip --disable-pip-version-check install -q -e '.[envs]' panda-gym==3.0.7
+	touch $@
+
+bench: .venv-bench/.ok
+	.venv-bench/bin/python benchmarks/bench_freecam.py
+	.venv-bench/bin/python benchmarks/bench_convergence.py
+	.venv-bench/bin/python benchmarks/bench_envs.py
 
 # The README's figures, regenerated from the commands that produce them.
 figures: $(VENV)/.core
@@ -61,4 +68,4 @@ figures: $(VENV)/.core
 	cp runs/figures/table1-fisheye/convergence.png docs/convergence-table1-fisheye.png
 
 clean:
-	rm -rf $(VENV) runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) .venv-bench runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis

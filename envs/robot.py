@@ -23,7 +23,7 @@ from vsgym.geometry import invert, make_pose
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
-XARM6_URDF = "xarm/xarm6_robot.urdf"
+XARM6_URDF = "xarm/xarm6_robot_white.urdf"
 
 # Camera 4 cm in front of the flange, looking along the flange's z axis (camera frame
 # x right, y down, z forward).
@@ -41,6 +41,9 @@ class Robot:
         control: "velocity" (motors + physics) or "kinematic" (joint integration).
         damping: damping factor of the least-squares inverse (in m and rad units).
         substeps: physics steps per control step in velocity mode.
+        visual: load the arm's meshes; without them the renderer skips the arm, which
+            the eye-in-hand camera does not need (TinyRenderer has no culling: the
+            meshes cost even out of view).
     """
 
     def __init__(
@@ -51,6 +54,7 @@ class Robot:
         control: ControlMode = "velocity",
         damping: float = 0.01,
         substeps: int = 8,
+        visual: bool = True,
     ) -> None:
         self.world = world
         self.control = choice("control", control, ("velocity", "kinematic"))
@@ -58,7 +62,8 @@ class Robot:
         self.damping = damping
         self.substeps = substeps
         c = world.client_id
-        self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True)
+        flags = 0 if visual else p.URDF_IGNORE_VISUAL_SHAPES
+        self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True, flags=flags)
         info = [
             p.getJointInfo(self.body, j, physicsClientId=c)
             for j in range(p.getNumJoints(self.body, physicsClientId=c))

@@ -196,7 +196,7 @@ class ServoEnv(gym.Env):
         self.disc_radius = 0.025 * s / 0.3 if target != "malis7" else 0.006 * s / 0.3
 
         self.world = World(gui=render_mode == "human")
-        self.robot = Robot(self.world, control=control)
+        self.robot = Robot(self.world, control=control, visual=render_mode == "human")
         self.world.set_target(
             self.target, self.T_wt, disc_radius=self.disc_radius, board=self.target.coplanar
         )
@@ -254,9 +254,9 @@ class ServoEnv(gym.Env):
 
     @property
     def _palette_uint8(self) -> np.ndarray:
-        from vsgym.envs.world import PALETTE_RGBA
+        from vsgym.envs.detect import PALETTE
 
-        return (PALETTE_RGBA[: self.n_points, :3] * 255).round().astype(np.uint8)
+        return PALETTE[: self.n_points]
 
     def _scaled(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
         size = np.array([self.camera.width, self.camera.height], dtype=float)

@@ -12,16 +12,32 @@ from vsgym.geometry import make_pose
 
 __all__ = ["grab_frame", "write_video", "OUTSIDE_CAMERA"]
 
-OUTSIDE_CAMERA = PinholeCamera(240.0, 160.0, 120.0, 320, 240)
+OUTSIDE_CAMERA = PinholeCamera(300.0, 240.0, 240.0, 480, 480)
 
 
 def _outside_pose() -> np.ndarray:
     """A fixed camera 1.5 m from the arm, looking at its workspace (x right, y down)."""
-    eye, at = np.array([1.2, -0.9, 0.9]), np.array([0.25, 0.0, 0.3])
+    eye, at = np.array([0.95, -0.75, 0.8]), np.array([0.3, 0.0, 0.25])
     z = (at - eye) / np.linalg.norm(at - eye)
     x = np.cross(z, [0.0, 0.0, 1.0])
     x /= np.linalg.norm(x)
     return make_pose(np.column_stack([x, np.cross(z, x), z]), eye)
+
+
+def _show_arm(u) -> None:
+    """Pose a visual copy of the arm like the real one (the env's arm has no meshes)."""
+    import pybullet as p
+
+    from vsgym.envs.robot import XARM6_URDF
+
+    c = u.world.client_id
+    body = u.world.bodies.get("robot_visual")
+    if body is None:
+        body = u.world.load_urdf("robot_visual", XARM6_URDF, useFixedBase=True)
+        for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
+            p.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=c)
+    for j, q in zip(u.robot.joints, u.robot.joint_positions()):
+        p.resetJointState(body, j, float(q), 0.0, physicsClientId=c)
 
 
 def grab_frame(env) -> np.ndarray:
@@ -32,6 +48,7 @@ def grab_frame(env) -> np.ndarray:
     view = u._last_image if u._last_image is not None else u._render()
     if not hasattr(u, "_outside_renderer"):
         u._outside_renderer = PinholeRenderer(u.world.client_id)
+    _show_arm(u)
     outside = u._outside_renderer.render(OUTSIDE_CAMERA, _outside_pose()).rgb
     h = max(view.shape[0], outside.shape[0])
     pad = lambda im: np.pad(im, ((0, h - im.shape[0]), (0, 0), (0, 0)))  # noqa: E731

@@ -13,23 +13,10 @@ import pybullet_data
 from scipy.spatial.transform import Rotation
 
 from vsgym._types import Points3, Pose
+from vsgym.envs.detect import PALETTE_RGBA
 from vsgym.targets import Target
 
-__all__ = ["World", "PALETTE_RGBA"]
-
-# Distinct saturated colours of the target's discs (RGBA, 0..1), one per point.
-PALETTE_RGBA: np.ndarray = np.array(
-    [
-        [1.0, 0.0, 0.0, 1.0],
-        [0.0, 0.8, 0.0, 1.0],
-        [0.0, 0.2, 1.0, 1.0],
-        [1.0, 0.85, 0.0, 1.0],
-        [1.0, 0.0, 1.0, 1.0],
-        [0.0, 0.9, 0.9, 1.0],
-        [1.0, 0.45, 0.0, 1.0],
-        [0.55, 0.0, 1.0, 1.0],
-    ]
-)
+__all__ = ["World"]
 
 
 def _pose_to_pybullet(T: Pose) -> tuple[list[float], list[float]]:
@@ -66,7 +53,7 @@ class World:
     def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
         """Build (once per target) the target's discs and board, and place them at T_wt.
 
-        Each point is a thin disc of colour ``PALETTE_RGBA[i]`` facing the target frame's
+        Each point is a thin disc of colour ``vsgym.envs.detect.PALETTE_RGBA[i]`` facing the target frame's
         -z axis (towards a camera at the desired pose); a coplanar target sits on a white
         board, a non-coplanar one has each disc on a grey post reaching the board plane.
         """

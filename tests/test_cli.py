@@ -36,7 +36,7 @@ def test_servo_writes_summary_and_figure(tmp_path, capsys):
     again = json.loads(js.read_text())
     assert again["iterations"] == data["iterations"]
     assert again["final_translation_error_m"] == data["final_translation_error_m"]
-    assert not list(tmp_path.rglob("*.tmp"))
+    assert not list(tmp_path.rglob("*.tmp*"))
 
 
 def test_servo_unified_camera(tmp_path):

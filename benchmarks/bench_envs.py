@@ -1,0 +1,85 @@
+"""Env steps per second through ``gym.make``, beside panda-gym's PandaReach-v3 in the same
+run, and the memory growth over a long run.
+
+    python benchmarks/bench_envs.py [--steps 2000] [--memory-steps 100000]
+
+Needs panda-gym in the same environment (``make bench`` builds .venv-bench with it).
+"""
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import vsgym.envs  # noqa: F401
+
+MODES = {
+    "features/true (pinhole)": ("vsgym/PinholeServo-v0", {}),
+    "pinhole 128x128 detected": ("vsgym/PinholeServo-v0", {"feature_source": "detected"}),
+    "fisheye 640x480 detected": ("vsgym/FisheyeServo-v0", {"feature_source": "detected"}),
+}
+
+
+def steps_per_second(env_id, kwargs, steps, seed=0):
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-0.05, 0.05, (steps,) + env.action_space.shape).astype(np.float32)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def rss_mb():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * 4096 / 2**20
+
+
+def memory_growth(steps):
+    env = gym.make("vsgym/PinholeServo-v0")
+    env.reset(seed=0)
+    a = np.zeros(6, np.float32)
+    rss0 = None
+    for k in range(steps):
+        _, _, term, trunc, _ = env.step(a + np.float32(0.02 * np.sin(k / 10)))
+        if term or trunc or k % 300 == 299:
+            env.reset()
+        if k == 1000:
+            rss0 = rss_mb()
+    rss1 = rss_mb()
+    env.close()
+    return rss0, rss1
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--memory-steps", type=int, default=100_000)
+    args = ap.parse_args()
+    import panda_gym  # noqa: F401
+
+    from vsgym.envs.render import PinholeRenderer
+
+    panda = steps_per_second("PandaReach-v3", {}, args.steps)
+    print(f"{'PandaReach-v3 (panda-gym)':28s} {panda:8.0f} steps/s")
+    for name, (eid, kw) in MODES.items():
+        n = args.steps if "true" in name else max(200, args.steps // 10)
+        rate = steps_per_second(eid, kw, n)
+        print(f"{name:28s} {rate:8.0f} steps/s   {rate / panda:5.2f}x PandaReach")
+    print(f"renderer: {getattr(PinholeRenderer, 'last_backend', 'tiny')}")
+    if args.memory_steps:
+        r0, r1 = memory_growth(args.memory_steps)
+        print(
+            f"memory over {args.memory_steps} steps with resets: {r0:.1f} MB -> {r1:.1f} MB "
+            f"({100 * (r1 / r0 - 1):+.2f} %)"
+        )
+
+
+if __name__ == "__main__":
+    main()
