@@ -53,9 +53,10 @@ class World:
     def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
         """Build (once per target) the target's discs and board, and place them at T_wt.
 
-        Each point is a thin disc of colour ``vsgym.envs.detect.PALETTE_RGBA[i]`` facing the target frame's
-        -z axis (towards a camera at the desired pose); a coplanar target sits on a white
-        board, a non-coplanar one has each disc on a grey post reaching the board plane.
+        Each point is a thin disc of colour ``PALETTE_RGBA[i]`` (``vsgym.envs.detect``)
+        facing the target frame's -z axis (towards a camera at the desired pose); a
+        coplanar target sits on a white board, a non-coplanar one has each disc on a grey
+        post reaching the board plane.
         """
         key = (target.name, target.points.tobytes(), disc_radius, board)
         if key != self._target_key:
