@@ -8,6 +8,12 @@ from __future__ import annotations
 from vsgym._checks import choice
 from vsgym.cameras import Camera
 from vsgym.controllers.ibvs import DEPTH_MODES, IBVS, INTERACTION_MODES, AdaptiveGain, FeatureSet
+from vsgym.controllers.invariant import (
+    InvariantFeatures,
+    invariant_interaction,
+    invariant_points,
+    model_reference,
+)
 from vsgym.controllers.points import (
     PointFeatures,
     point_interaction,
@@ -21,14 +27,19 @@ __all__ = [
     "FeatureSet",
     "IBVS",
     "INTERACTION_MODES",
+    "InvariantFeatures",
     "PointFeatures",
+    "invariant_interaction",
+    "invariant_points",
     "make_features",
+    "model_reference",
     "point_interaction",
     "unified_point_interaction",
 ]
 
 FEATURE_SETS: dict[str, type] = {"points": PointFeatures}
 """Feature sets by the name the CLI and the studies use."""
+FEATURE_SETS["invariant"] = InvariantFeatures
 
 
 def make_features(name: str, camera: Camera) -> FeatureSet:

@@ -24,6 +24,7 @@ from vsgym.targets import Target
 __all__ = [
     "FreeCamera",
     "Controller",
+    "ZoomControl",
     "ServoResult",
     "STATUSES",
     "run_servo",
@@ -79,6 +80,20 @@ class Controller(Protocol):
         ...
 
 
+class ZoomControl(Protocol):
+    """What ``run_servo(zoom=...)`` needs: the true camera's next focal length, per run."""
+
+    def __call__(self, uv: Pixels, focal: FloatArray, dt: float) -> FloatArray:
+        """(B', N, 2) pixels seen at focal lengths (B',) px -> focal lengths (B',) after dt."""
+        ...
+
+
+def _refocus(camera: Camera, uv: Pixels, focal: FloatArray) -> Pixels:
+    """Pixels of ``camera`` seen with focal lengths ``focal`` (B,): p - p0 scales with f (eq. 3)."""
+    pp = np.array([camera.u0, camera.v0])
+    return pp + (focal / camera.f)[:, None, None] * (uv - pp)
+
+
 @dataclass
 class ServoResult:
     """Outcome of ``run_servo`` for B runs; trajectories are (T+1, B, ...), NaN after a run ends.
@@ -92,6 +107,8 @@ class ServoResult:
         uv, errors, twists, pose_errors: recorded trajectories (None unless ``record``):
             pixels (T+1, B, N, 2), feature errors (T, B, k), twists (T, B, 6),
             translation and rotation errors (T+1, B, 2).
+        focal, final_focal: with a ``zoom``, the true focal length per frame (T+1, B)
+            (None unless ``record``) and at the end (B,), pixels; None without zoom.
     """
 
     status: np.ndarray
@@ -105,6 +122,8 @@ class ServoResult:
     pose_errors: FloatArray | None = None
     dt: float = 1.0
     extra: dict = field(default_factory=dict)
+    focal: FloatArray | None = None
+    final_focal: FloatArray | None = None
 
     @property
     def converged(self) -> BoolArray:
@@ -128,6 +147,7 @@ def run_servo(
     stall_speed: float = 1e-7,
     max_speed: float = 1e3,
     record: bool = True,
+    zoom: ZoomControl | None = None,
 ) -> ServoResult:
     """Servo B free-flying cameras on ``target`` with ``controller`` until each run ends.
 
@@ -155,6 +175,9 @@ def run_servo(
         stall_speed: twist norm under which a run away from the goal has stalled.
         max_speed: twist norm above which a run has diverged.
         record: keep per-iteration trajectories (memory grows with B * max_iter).
+        zoom: optional zoom law; after each control iteration it returns the true
+            camera's focal length per run for the next frame (starting at ``camera.f``),
+            so the intrinsics change while servoing (Malis 2003, sec. 7).
     """
     sim = FreeCamera(start_poses)
     B, N = sim.n_runs, target.n_points
@@ -169,13 +192,16 @@ def run_servo(
     status = np.full(B, "max_iter", dtype=object)
     iterations = np.zeros(B, dtype=int)
     active = np.ones(B, dtype=bool)
-    uv_log, err_log, tw_log, pe_log = [], [], [], []
+    uv_log, err_log, tw_log, pe_log, f_log = [], [], [], [], []
+    focal = np.full(B, camera.f)
 
     for it in range(max_iter + 1):
         alive = active.copy()  # the runs that reach this frame
         ids = np.flatnonzero(alive)
         X = sim.points_in_camera(target.points, alive)
         uv, valid = camera.project(X)
+        if zoom is not None:
+            uv = _refocus(camera, uv, focal[alive])
         t_err, r_err = pose_error(sim.poses[alive], goal[alive])
         if record:
             frame = np.full((B, N, 2), np.nan)
@@ -184,6 +210,7 @@ def run_servo(
             pe = np.full((B, 2), np.nan)
             pe[alive] = np.stack([t_err, r_err], -1)
             pe_log.append(pe)
+            f_log.append(np.where(alive, focal, np.nan))
         done = (t_err < tol_translation) & (r_err < tol_rotation)
         lost = ~done & ~np.all(valid, axis=-1)
         status[ids[done]] = "converged"
@@ -213,6 +240,11 @@ def run_servo(
         moving = ~(bad | stalled)
         active[ids[~moving]] = False
         sim.step(twist[moving], dt, active)
+        if zoom is not None:
+            new_f = np.asarray(zoom(uv, focal[ids], dt), dtype=float)
+            if new_f.shape != ids.shape or not np.all(np.isfinite(new_f) & (new_f > 0)):
+                raise ValueError(f"zoom must return {len(ids)} finite focal lengths > 0")
+            focal[ids[moving]] = new_f[moving]
         iterations[ids[moving]] += 1
 
     t_err, r_err = pose_error(sim.poses, goal)
@@ -229,6 +261,9 @@ def run_servo(
         result.errors = np.stack(err_log) if err_log else np.zeros((0, B, 0))
         result.twists = np.stack(tw_log) if tw_log else np.zeros((0, B, 6))
         result.pose_errors = np.stack(pe_log)
+        result.focal = np.stack(f_log) if zoom is not None else None
+    if zoom is not None:
+        result.final_focal = focal
     return result
 
 
