@@ -69,7 +69,9 @@ def _check_spread(name: str, h: FloatArray) -> None:
     """Raise unless there are >= MIN_POINTS points and they are not collinear."""
     n = h.shape[-2]
     if n < MIN_POINTS:
-        raise ValueError(f"{name}: the invariant features need at least {MIN_POINTS} points, got {n}")
+        raise ValueError(
+            f"{name}: the invariant features need at least {MIN_POINTS} points, got {n}"
+        )
     # S is positive definite iff the 2-D covariance of the points is (Schur complement of S_33).
     xy = h[..., :2] - h[..., :2].mean(axis=-2, keepdims=True)
     eig = np.linalg.eigvalsh(np.einsum("...ni,...nj->...ij", xy, xy) / n)
@@ -215,7 +217,7 @@ class InvariantFeatures:
     camera: Camera
     name: str = "invariant"
     intrinsics_invariant: ClassVar[bool] = True
-    """The value is the same for any intrinsics: the true L is ``interaction`` with the true camera."""
+    """Same value for any intrinsics: the true L is ``interaction`` with the true camera."""
 
     def value(self, uv: Pixels) -> FloatArray:
         """(..., n, 2) pixels -> (..., 2n) features (q_x, q_y of every point)."""
@@ -223,7 +225,7 @@ class InvariantFeatures:
         return q[..., :2].reshape(q.shape[:-2] + (-1,))
 
     def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
-        """(..., 2n, 6) interaction matrix at pixels ``uv`` with depths in the camera's convention."""
+        """(..., 2n, 6) interaction matrix at ``uv``, depths in the camera's convention."""
         m = self.camera.normalize(float_array("uv", uv, (-1, 2)))
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):

@@ -28,14 +28,18 @@ class BorderSizeZoom:
     (its extent over the image's, the larger of the two axes) back into ``size_band``
     (1 inside the band), and the largest scale c_fit that keeps every point at least
     ``margin`` * min(width, height) pixels from the border. The goal focal is
-    f min(c_size, c_fit) (visibility first); the focal moves a fraction ``gain`` dt of
-    the way there, within the lens' rate and range (``ZoomLens``).
+    f min(c_size, c_fit) (visibility first), and zooming in stops where the points come
+    within the wider ``zoom_in_margin`` of the border (a hysteresis, so that a target
+    moving towards the border is not zoomed onto it); the focal moves a fraction
+    ``gain`` dt of the way there, within the lens' rate and range (``ZoomLens``).
 
     Args:
         width, height: image size, pixels.
         lens: the zoom lens (focal range and fastest rate, px/s).
         size_band: (low, high) fractions of the image extent, 0 < low <= high <= 1.
-        margin: free border as a fraction of min(width, height), in [0, 0.5).
+        margin: free border as a fraction of min(width, height), in [0, 0.5): nearer,
+            the law zooms out.
+        zoom_in_margin: the free border zooming in keeps, in [margin, 0.5).
         gain: per-second fraction of the correction, > 0 (capped at one step).
         center: the principal point the law assumes; default the image centre.
 
@@ -48,6 +52,7 @@ class BorderSizeZoom:
     lens: ZoomLens
     size_band: tuple[float, float] = (0.3, 0.5)
     margin: float = 0.05
+    zoom_in_margin: float = 0.2
     gain: float = 0.5
     center: tuple[float, float] | None = None
 
@@ -62,6 +67,11 @@ class BorderSizeZoom:
         margin = finite_scalar("margin", self.margin, nonneg=True)
         if margin >= 0.5:
             raise ValueError(f"margin must be in [0, 0.5), got {self.margin}")
+        zim = finite_scalar("zoom_in_margin", self.zoom_in_margin)
+        if not margin <= zim < 0.5:
+            raise ValueError(
+                f"zoom_in_margin must be in [margin, 0.5) = [{margin}, 0.5), got {zim}"
+            )
         finite_scalar("gain", self.gain, positive=True)
         if self.center is not None:
             float_array("center", self.center, (2,))
@@ -78,10 +88,13 @@ class BorderSizeZoom:
         extent = uv.max(axis=-2) - uv.min(axis=-2)
         return np.max(extent / np.array([self.width, self.height]), axis=-1)
 
-    def fit_scale(self, uv: Pixels) -> FloatArray:
-        """(...,) largest focal scale keeping every point ``margin`` away from the border."""
+    def fit_scale(self, uv: Pixels, margin: float | None = None) -> FloatArray:
+        """(...,) largest focal scale keeping every point ``margin`` from the border.
+
+        ``margin`` is a fraction of min(width, height), by default the law's.
+        """
         uv = float_array("uv", uv, (-1, 2))
-        b = self.margin * min(self.width, self.height)
+        b = (self.margin if margin is None else margin) * min(self.width, self.height)
         c = self._center
         d = uv - c
         hi = np.array([self.width, self.height]) - b - c  # room towards +u, +v
@@ -94,8 +107,9 @@ class BorderSizeZoom:
         """(B,) focal lengths the law aims at for the current pixels (no rate limit)."""
         size = self.target_size(uv)
         lo, hi = self.size_band
-        c_size = np.clip(size, lo, hi) / np.maximum(size, 1e-12)
-        return np.asarray(focal, dtype=float) * np.minimum(c_size, self.fit_scale(uv))
+        c = np.minimum(np.clip(size, lo, hi) / np.maximum(size, 1e-12), self.fit_scale(uv))
+        c_in = np.maximum(self.fit_scale(uv, self.zoom_in_margin), 1.0)
+        return np.asarray(focal, dtype=float) * np.where(c > 1, np.minimum(c, c_in), c)
 
     def __call__(self, uv: Pixels, focal: FloatArray, dt: float) -> FloatArray:
         """The focal lengths (B,) after ``dt`` seconds, within the lens' range and rate."""

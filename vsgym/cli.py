@@ -19,8 +19,8 @@ from vsgym import __version__
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
 COMMANDS: tuple[str, ...] = ("vsgym.commands.servo",)
-STUDIES: tuple[str, ...] = ()
-EXPERIMENTS: tuple[str, ...] = ()
+STUDIES: tuple[str, ...] = ("vsgym.commands.robustness",)
+EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)
 
 
 def _register_group(sub, name: str, help_: str, modules: Sequence[str]) -> None:

@@ -16,7 +16,7 @@ from vsgym.freecam import ServoResult
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["plot_servo_run"]
+__all__ = ["plot_servo_run", "plot_zoom_servo_run", "plot_robustness_map"]
 
 
 def _pyplot():
@@ -26,6 +26,104 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def plot_zoom_servo_run(
+    result: ServoResult, camera: Camera, uv_star: np.ndarray, *, run: int = 0, title: str = ""
+) -> Figure:
+    """Eight panels like Malis 2003 Fig. 4 for a run with a zoom (``run_servo(zoom=...)``).
+
+    The true focal length, feature errors, translational and rotational velocities,
+    the image trajectories (at the focal of each frame), the start, final and
+    reference images, and the translation and rotation errors.
+    """
+    if result.uv is None:
+        raise ValueError("the result has no trajectories: run run_servo(..., record=True)")
+    plt = _pyplot()
+    n = int(result.iterations[run])
+    k = np.arange(n + 1) * result.dt
+    focal = result.focal[: n + 1, run] if result.focal is not None else np.full(n + 1, camera.f)
+    uv = result.uv[: n + 1, run]
+    pe = result.pose_errors[: n + 1, run]
+    fig, axes = plt.subplots(2, 4, figsize=(18, 8), constrained_layout=True)
+    a = axes.ravel()
+    a[0].plot(k, focal)
+    a[0].set(title="(a) true focal length", xlabel="iteration", ylabel="f (px)")
+    a[1].plot(k[:n], result.errors[:n, run], lw=1)
+    a[1].set(title="(b) feature errors s - s*", xlabel="iteration")
+    for ax, cols, unit, names, panel in (
+        (a[2], slice(0, 3), "m / step", ("v_x", "v_y", "v_z"), "(c) translational velocity"),
+        (a[3], slice(3, 6), "rad / step", ("w_x", "w_y", "w_z"), "(d) rotational velocity"),
+    ):
+        for name, series in zip(names, result.twists[:n, run, cols].T):
+            ax.plot(k[:n], series, label=name)
+        ax.set(title=panel, xlabel="iteration", ylabel=unit)
+        ax.legend()
+    for ax, panel in (
+        (a[4], "(e) image trajectories"),
+        (a[5], "(f) start o, final +, reference *"),
+    ):
+        ax.add_patch(
+            plt.Rectangle((0, 0), camera.width, camera.height, fill=False, ec="0.5", ls="--")
+        )
+        ax.set(title=panel, xlabel="u (px)", ylabel="v (px)")
+        ax.set(xlim=(0, camera.width), ylim=(camera.height, 0))
+        ax.set_aspect("equal")
+    a[4].plot(uv[:, :, 0], uv[:, :, 1], lw=1)
+    a[5].plot(uv[0, :, 0], uv[0, :, 1], "o", mfc="none", label=f"start, f={focal[0]:.0f}")
+    a[5].plot(uv[-1, :, 0], uv[-1, :, 1], "+", ms=10, label=f"final, f={focal[-1]:.0f}")
+    a[5].plot(uv_star[:, 0], uv_star[:, 1], "*", label="reference")
+    a[5].legend(fontsize=8)
+    a[6].semilogy(k, np.maximum(pe[:, 0], 1e-12) * 1e3)
+    a[6].set(title="(g) translation error", xlabel="iteration", ylabel="mm")
+    a[7].semilogy(k, np.maximum(np.rad2deg(pe[:, 1]), 1e-12))
+    a[7].set(title="(h) rotation error", xlabel="iteration", ylabel="deg")
+    for ax in a[[0, 1, 2, 3, 6, 7]]:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{title}  [{result.status[run]}, {n} iterations]".strip())
+    return fig
+
+
+def plot_robustness_map(rmap, *, title: str = "") -> Figure:
+    """Regions of a ``RobustnessMap`` over its two error axes, overlaid.
+
+    Filled: eig(Q) stable (grey) / unstable (white); hatched: Bauer-Fike certified;
+    solid contour: Kharitonov-certified boxes; dots: the non-linear loop did not converge.
+    """
+    plt = _pyplot()
+    x, y = rmap.x_values, rmap.y_values
+    fig, ax = plt.subplots(figsize=(7.5, 6), constrained_layout=True)
+    ax.contourf(x, y, rmap.eig_stable.astype(float), levels=[-0.5, 0.5, 1.5],
+                colors=["white", "0.8"])  # fmt: skip
+    ax.contour(x, y, rmap.margin, levels=[0.0], colors="k", linewidths=1.5)
+    ax.contourf(x, y, rmap.certified.astype(float), levels=[0.5, 1.5], colors="none",
+                hatches=["//"])  # fmt: skip
+    if rmap.kharitonov.any():
+        ax.contour(x, y, rmap.kharitonov.astype(float), levels=[0.5], colors="tab:blue")
+    if rmap.converged is not None:
+        yy, xx = np.meshgrid(y, x, indexing="ij")
+        bad = ~rmap.converged
+        ax.plot(xx[bad], yy[bad], ".", color="tab:red", ms=3)
+    handles = [
+        plt.Rectangle((0, 0), 1, 1, fc="0.8", label="eig(Q) stable"),
+        plt.Rectangle((0, 0), 1, 1, fc="white", ec="k", hatch="//", label="Bauer-Fike certified"),
+        plt.Line2D([], [], color="tab:blue", label="Kharitonov-stable box (from nominal)"),
+        plt.Line2D([], [], color="tab:red", marker=".", ls="", label="loop did not converge"),
+    ]
+    ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+    ax.set(xlabel=_axis_label(rmap.x.name), ylabel=_axis_label(rmap.y.name))
+    ax.set_title(title or f"{rmap.features} on {rmap.target}: local stability")
+    return fig
+
+
+def _axis_label(name: str) -> str:
+    return {
+        "focal": "focal error (f_hat / f - 1)",
+        "pp": "principal-point error (px, u0 and v0)",
+        "depth": "depth scale error (Z_hat / Z - 1)",
+        "depthdist": "depth-distribution error e (Z_hat_i = Z_i (1 + e d_i))",
+        "xi": "xi error (xi_hat - xi)",
+    }[name]
 
 
 def plot_servo_run(

@@ -1,0 +1,197 @@
+"""``vsgym study robustness``: maps of local stability under calibration and depth errors."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vsgym.commands._common import make_camera, nonneg_float, positive_float
+from vsgym.targets import TARGET_NAMES
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``robustness`` study."""
+    from vsgym.controllers import FEATURE_SETS
+    from vsgym.controllers.robustness import AXES
+
+    p = sub.add_parser(
+        "robustness",
+        help="Malis 2003 sec. 5: stability maps over two parameter-error axes",
+        description="Map, cell by cell over two error axes, the local stability of "
+        "v = -lambda L_hat^+ (s - s*) at the goal: eig(Q), Q = L_hat^+ L (exact), the "
+        "Bauer-Fike certified region, the Kharitonov verdict for the box from the nominal "
+        "cell, and the convergence of the non-linear loop from a small displacement. "
+        f"Axes NAME:LOW:HIGH with NAME in {', '.join(AXES)}: focal and depth are relative "
+        "errors of the estimate (f_hat = f (1 + e)), pp a shift of u0 and v0 in pixels, "
+        "depthdist per-point errors Z_i (1 + e d_i) along the worst direction d, xi an "
+        "absolute error (unified camera).",
+    )
+    p.add_argument("--controller", choices=tuple(FEATURE_SETS), default="invariant")
+    p.add_argument("--target", choices=TARGET_NAMES, default="malis7")
+    p.add_argument("--camera", choices=("pinhole", "unified"), default="pinhole")
+    p.add_argument("--xi", type=nonneg_float, default=1.71, help="unified model parameter")
+    p.add_argument("--x", default="focal:-0.8:0.8", help="x axis NAME:LOW:HIGH")
+    p.add_argument("--y", default="depth:-0.5:0.5", help="y axis NAME:LOW:HIGH")
+    p.add_argument("--grid", type=int, default=41, help="cells per axis")
+    p.add_argument("--gain", type=positive_float, default=0.1, help="lambda of the loop")
+    p.add_argument("--max-iter", type=int, default=1000, help="iterations of the loop")
+    p.add_argument("--no-empirical", action="store_true", help="skip the non-linear loop")
+    p.add_argument(
+        "--claims",
+        action="store_true",
+        help="also measure the focal error tolerated and the critical depth-distribution error",
+    )
+    p.add_argument("--out", type=Path, default=None, help="folder for robustness.png")
+    p.add_argument("--json", type=Path, default=None, help="write the grids as JSON")
+    p.set_defaults(func=_cmd)
+
+
+def _progress(stage: str, done: int, total: int) -> None:
+    if sys.stderr.isatty() or done == total:
+        end = "\n" if done == total else "\r"
+        print(f"  {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
+
+
+def _claims(controller: str, camera, uv, depth) -> dict:
+    from vsgym.controllers import make_features
+    from vsgym.controllers.robustness import (
+        critical_depth_error,
+        focal_profile,
+        focal_tolerance,
+    )
+
+    lo, hi = focal_tolerance(controller, camera, uv, depth)
+    errors = np.linspace(-0.95, 3.0, 80 * 4 + 1)
+    prof = focal_profile(controller, camera, uv, depth, errors)
+    cert = (prof["bauer_fike"] < 1) & (prof["q_distance"] < 1)
+    i0 = int(np.argmin(np.abs(errors)))
+    a = b = i0
+    while a > 0 and cert[a - 1]:
+        a -= 1
+    while b < len(errors) - 1 and cert[b + 1]:
+        b += 1
+    eps, d = critical_depth_error(make_features(controller, camera), camera, uv, depth)
+    return {
+        "focal_error_stable": [lo, hi],
+        "focal_error_certified": [float(errors[a]), float(errors[b])],
+        "critical_depth_error": eps,
+        "critical_depth_direction": d,
+    }
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from vsgym.controllers import make_features
+    from vsgym.controllers.robustness import (
+        goal_image,
+        parameter_names,
+        parse_axis,
+        robustness_map,
+        sensitivities,
+    )
+    from vsgym.io import write_json
+    from vsgym.targets import get_target
+
+    if args.grid < 2:
+        raise ValueError(f"--grid must be >= 2, got {args.grid}")
+    if args.max_iter <= 0:
+        raise ValueError(f"--max-iter must be > 0, got {args.max_iter}")
+    x, y = parse_axis(args.x), parse_axis(args.y)
+    camera = make_camera(args.camera, xi=args.xi)
+    target = get_target(args.target)
+    t0 = time.perf_counter()
+    rmap = robustness_map(
+        args.controller,
+        camera,
+        target,
+        x,
+        y,
+        grid=args.grid,
+        empirical=not args.no_empirical,
+        gain=args.gain,
+        max_iter=args.max_iter,
+        progress=_progress,
+    )
+    uv, depth, _ = goal_image(camera, target)
+    mu = sensitivities(make_features(args.controller, camera), uv, depth)
+    names = parameter_names(camera, target.n_points)
+    stable, cert, kh = rmap.eig_stable, rmap.certified, rmap.kharitonov
+    kh_ok = all(bool(stable[rmap.box(iy, ix)].all()) for iy, ix in zip(*np.nonzero(kh)))
+    summary = {
+        "study": "robustness",
+        "controller": args.controller,
+        "target": args.target,
+        "camera": args.camera,
+        "xi": args.xi if args.camera == "unified" else 0.0,
+        "x": {"name": x.name, "low": x.low, "high": x.high, "values": rmap.x_values},
+        "y": {"name": y.name, "low": y.low, "high": y.high, "values": rmap.y_values},
+        "grid": args.grid,
+        "mu": dict(zip(names, mu)),
+        "fractions": {
+            "eig_stable": float(stable.mean()),
+            "bauer_fike_first_order": float(rmap.bf_linear.mean()),
+            "bauer_fike_certified": float(cert.mean()),
+            "kharitonov": float(kh.mean()),
+            "converged": None if rmap.converged is None else float(rmap.converged.mean()),
+        },
+        "checks": {
+            "certified_subset_of_eig_stable": bool(not (cert & ~stable).any()),
+            "first_order_bauer_fike_cells_not_stable": int((rmap.bf_linear & ~stable).sum()),
+            "kharitonov_boxes_all_eig_stable": kh_ok,
+            "converged_but_not_eig_stable": None
+            if rmap.converged is None
+            else int((rmap.converged & ~stable).sum()),
+            "eig_stable_but_not_converged": None
+            if rmap.converged is None
+            else int((~rmap.converged & stable).sum()),
+        },
+        "depth_direction": rmap.direction,
+        "grids": {
+            "margin": rmap.margin,
+            "eig_stable": stable,
+            "bauer_fike_sum": rmap.bauer_fike,
+            "q_minus_identity_norm": rmap.q_distance,
+            "bauer_fike_certified": cert,
+            "kharitonov": kh,
+            "converged": rmap.converged,
+            "iterations": rmap.iterations,
+        },
+    }
+    if args.claims:
+        summary["claims"] = _claims(args.controller, camera, uv, depth)
+    summary["wall_time_s"] = time.perf_counter() - t0
+    f = summary["fractions"]
+    print(
+        f"robustness of '{args.controller}' on '{args.target}' ({args.camera}), "
+        f"{x.name} x {y.name}, {args.grid}x{args.grid} cells:\n"
+        f"  eig(Q) stable {f['eig_stable']:.1%}, Bauer-Fike certified "
+        f"{f['bauer_fike_certified']:.1%} (first order alone {f['bauer_fike_first_order']:.1%}), "
+        f"Kharitonov boxes {f['kharitonov']:.1%}"
+        + ("" if f["converged"] is None else f", loop converged {f['converged']:.1%}")
+        + f"\n  checks: {summary['checks']}\n  mu (per unit relative error): "
+        + ", ".join(f"{k} {v:.3g}" for k, v in summary["mu"].items())
+    )
+    if args.claims:
+        c = summary["claims"]
+        print(
+            f"  focal error with eig(Q) stable: {c['focal_error_stable'][0]:+.3f} .. "
+            f"{c['focal_error_stable'][1]:+.3f}; Bauer-Fike certified: "
+            f"{c['focal_error_certified'][0]:+.3f} .. {c['focal_error_certified'][1]:+.3f}\n"
+            f"  smallest per-point depth error making Q unstable: "
+            f"{c['critical_depth_error']:.4f} along d = "
+            f"{np.round(c['critical_depth_direction'], 3)}"
+        )
+    if args.out is not None:
+        from vsgym.io import save_figure
+        from vsgym.plotting import plot_robustness_map
+
+        path = save_figure(plot_robustness_map(rmap), Path(args.out) / "robustness.png", dpi=110)
+        summary["figure"] = str(path)
+        print(f"  figure: {path}")
+    if args.json is not None:
+        write_json(args.json, summary)
+        print(f"  grids: {args.json}")
+    return 0
