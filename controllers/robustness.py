@@ -74,7 +74,8 @@ AxisName = Literal["focal", "pp", "depth", "depthdist", "xi"]
 AXES: tuple[str, ...] = ("focal", "pp", "depth", "depthdist", "xi")
 """Error axes of a map: relative focal error (f_hat = f (1 + e)); principal-point shift
 in pixels (u0_hat = u0 + e, v0_hat = v0 + e); depth scale (Z_hat = Z (1 + e)); depth
-distribution (Z_hat_i = Z_i (1 + e d_i) along the worst direction d, max |d_i| = 1);
+distribution (Z_hat_i = Z_i (1 + e d_i) along the worst direction d at the critical
+error, max |d_i| = 1);
 xi (xi_hat = xi + e, unified camera only)."""
 
 _INTRINSICS: tuple[str, ...] = ("f", "aspect", "skew", "u0", "v0")
@@ -147,8 +148,10 @@ def closed_loop_matrix(
     depth_hat = float_array("depth_hat", depth_hat, (-1,))
     uv_b = np.broadcast_to(uv, depth_hat.shape + (2,))
     L_hat = features.interaction(uv_b, depth_hat)
-    L = true_interaction(features, camera, uv, np.broadcast_to(depth, depth_hat.shape))
-    return np.linalg.pinv(L_hat) @ L
+    depth = float_array("depth", depth, (-1,))
+    if depth.ndim > 1:
+        depth = np.broadcast_to(depth, depth_hat.shape)
+    return np.linalg.pinv(L_hat) @ true_interaction(features, camera, uv, depth)
 
 
 def stability_margin(Q: FloatArray) -> FloatArray:
@@ -369,37 +372,57 @@ def nominal_model(
     return NominalModel(cam, z)
 
 
-def _depth_margins(features_hat: FeatureSet, camera, uv, depth, delta: FloatArray) -> FloatArray:
-    return stability_margin(
-        closed_loop_matrix(features_hat, camera, uv, depth, depth * (1 + delta))
-    )
-
-
 def worst_depth_direction(
-    features: FeatureSet, camera: Camera, uv: Pixels, depth: FloatArray, eps: float
+    features: FeatureSet,
+    camera: Camera,
+    uv: Pixels,
+    depth: FloatArray,
+    eps: float,
+    *,
+    sign_only: bool = False,
 ) -> tuple[float, FloatArray]:
     """The smallest stability margin of Q over relative depth errors |delta_i| <= eps.
 
     Every vertex of the box (2^N, or 4096 seeded ones for N > 12) is evaluated, then
-    L-BFGS-B refines from the three best. Returns (margin, delta / eps).
+    L-BFGS-B refines from the three best unless they are local minima on the box already,
+    or (``sign_only``) a vertex is unstable already. Returns (margin, delta / eps).
     """
+    depth = float_array("depth", depth, (-1,))
     n = len(depth)
+    L = true_interaction(features, camera, uv, depth)  # the truth does not move
+
+    def margins(delta: FloatArray) -> FloatArray:
+        z = depth * (1 + delta)
+        L_hat = features.interaction(np.broadcast_to(uv, z.shape + (2,)), z)
+        return stability_margin(np.linalg.pinv(L_hat) @ L)
+
     if n <= 12:
         signs = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
     else:
         signs = np.random.default_rng(0).choice((-1.0, 1.0), size=(4096, n))
-    margins = _depth_margins(features, camera, uv, depth, eps * signs)
-    best_m, best_d = float(margins.min()), eps * signs[int(np.argmin(margins))]
+    at_vertices = margins(eps * signs)
+    best_m, best_d = float(at_vertices.min()), eps * signs[int(np.argmin(at_vertices))]
+    if sign_only and best_m <= 0:
+        return best_m, best_d / eps
 
     def fun(d: FloatArray) -> tuple[float, FloatArray]:
         # value and central-difference gradient in one batch
         h = 1e-7
-        pts = np.concatenate([d[None], d + h * np.eye(n), d - h * np.eye(n)])
-        m = _depth_margins(features, camera, uv, depth, pts)
+        m = margins(np.concatenate([d[None], d + h * np.eye(n), d - h * np.eye(n)]))
         return float(m[0]), (m[1 : n + 1] - m[n + 1 :]) / (2 * h)
 
-    for i in np.argsort(margins)[:3]:
-        res = minimize(fun, eps * signs[i], jac=True, method="L-BFGS-B", bounds=[(-eps, eps)] * n)
+    for i in np.argsort(at_vertices)[:3]:
+        _, grad = fun(eps * signs[i])
+        if np.all(grad * signs[i] <= 0):
+            continue  # a local minimum of the box already: every inward move raises the margin
+        res = minimize(
+            fun,
+            eps * signs[i],
+            jac=True,
+            method="L-BFGS-B",
+            bounds=[(-eps, eps)] * n,
+            options={"maxiter": 30},
+        )
         if res.fun < best_m:
             best_m, best_d = float(res.fun), res.x
     return best_m, best_d / eps
@@ -412,7 +435,7 @@ def critical_depth_error(
     depth: FloatArray,
     *,
     upper: float = 0.99,
-    tol: float = 1e-4,
+    tol: float = 1e-5,
 ) -> tuple[float, FloatArray]:
     """Smallest eps such that some per-point relative depth errors |delta_i| <= eps make Q unstable.
 
@@ -420,13 +443,13 @@ def critical_depth_error(
     Returns (eps, d) with d the worst direction (max |d_i| = 1); eps = inf when Q stays
     stable up to ``upper``.
     """
-    m_up, d_up = worst_depth_direction(features, camera, uv, depth, upper)
+    m_up, d_up = worst_depth_direction(features, camera, uv, depth, upper, sign_only=True)
     if m_up > 0:
         return float("inf"), d_up
     lo, hi, d_hi = 0.0, upper, d_up
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        m, d = worst_depth_direction(features, camera, uv, depth, mid)
+        m, d = worst_depth_direction(features, camera, uv, depth, mid, sign_only=True)
         if m > 0:
             lo = mid
         else:
@@ -435,11 +458,18 @@ def critical_depth_error(
 
 
 def focal_profile(
-    features_name: str, camera: Camera, uv: Pixels, depth: FloatArray, errors: FloatArray
+    features_name: str,
+    camera: Camera,
+    uv: Pixels,
+    depth: FloatArray,
+    errors: FloatArray,
+    *,
+    bauer_fike: bool = True,
 ) -> dict[str, FloatArray]:
     """Stability margin, Bauer-Fike sum and ||Q - I||_2 for relative focal errors ``errors``.
 
-    f_hat = f (1 + e); exact depths and other intrinsics.
+    f_hat = f (1 + e); exact depths and other intrinsics. Without ``bauer_fike`` only
+    the margins are computed (the sum is NaN).
     """
     from vsgym.controllers import make_features
 
@@ -450,7 +480,8 @@ def focal_profile(
         Q = closed_loop_matrix(feats, camera, uv, depth, depth)
         g = parameter_errors(camera, model.camera, depth, depth)
         out["margin"].append(float(stability_margin(Q)))
-        out["bauer_fike"].append(float(bauer_fike_sum(sensitivities(feats, uv, depth), g)))
+        mu = sensitivities(feats, uv, depth) if bauer_fike else np.nan
+        out["bauer_fike"].append(float(bauer_fike_sum(mu, g)))
         out["q_distance"].append(float(np.linalg.norm(Q - np.eye(6), ord=2)))
     return {k: np.array(v) for k, v in out.items()}
 
@@ -461,24 +492,32 @@ def focal_tolerance(
     uv: Pixels,
     depth: FloatArray,
     *,
+    criterion: Literal["eig", "bauer_fike"] = "eig",
     low: float = -0.999,
     high: float = 20.0,
     n: int = 801,
 ) -> tuple[float, float]:
-    """The interval of relative focal errors e (f_hat = f (1 + e)) around 0 where Q is stable.
+    """The interval of relative focal errors e (f_hat = f (1 + e)) around 0 that passes.
 
-    Exact depths and other intrinsics; scanned on ``n`` log-spaced ratios 1 + e, each
-    end refined by bisection. An end at ``low`` or ``high`` means "stable up to there".
+    ``criterion`` "eig": Q stable; "bauer_fike": certified (sum mu_i |g~_i| < 1 and
+    ||Q - I||_2 < 1). Exact depths and other intrinsics; scanned on ``n`` log-spaced
+    ratios 1 + e, each end refined by bisection. An end at ``low`` or ``high`` means
+    "passes up to there".
     """
+    choice("criterion", criterion, ("eig", "bauer_fike"))
+    bf = criterion == "bauer_fike"
 
-    def stable(e: float) -> bool:
-        return bool(focal_profile(features_name, camera, uv, depth, e)["margin"][0] > 0)
+    def passes(e: FloatArray) -> np.ndarray:
+        prof = focal_profile(features_name, camera, uv, depth, e, bauer_fike=bf)
+        if bf:
+            return (prof["bauer_fike"] < 1) & (prof["q_distance"] < 1)
+        return prof["margin"] > 0
 
     ratios = np.geomspace(1 + low, 1 + high, n) - 1
-    ok = focal_profile(features_name, camera, uv, depth, ratios)["margin"] > 0
+    ok = passes(ratios)
     i0 = int(np.argmin(np.abs(ratios)))
     if not ok[i0]:
-        raise ValueError("Q is not stable even without focal error")
+        raise ValueError(f"no focal error passes the {criterion!r} test, not even 0")
     ends = []
     for step in (-1, 1):
         i = i0
@@ -487,10 +526,10 @@ def focal_tolerance(
         if not 0 <= i + step < n:
             ends.append(float(ratios[i]))
             continue
-        a, b = ratios[i], ratios[i + step]  # a stable, b not
+        a, b = ratios[i], ratios[i + step]  # a passes, b does not
         for _ in range(40):
             mid = 0.5 * (a + b)
-            a, b = (mid, b) if stable(mid) else (a, mid)
+            a, b = (mid, b) if passes(mid)[0] else (a, mid)
         ends.append(float(a))
     return ends[0], ends[1]
 
@@ -508,7 +547,8 @@ class RobustnessMap:
         kharitonov: the interval polynomial over the box from the nominal cell to the
             cell (coefficient hull of the cells in it) passes Kharitonov's test.
         converged, iterations: the non-linear loop from a small displacement (None if skipped).
-        direction: the worst per-point depth direction d used by a depthdist axis.
+        direction: the per-point depth direction d of a depthdist axis: the worst one at
+            the critical error (``critical_depth_error``) with the true intrinsics.
     """
 
     features: str
@@ -627,7 +667,7 @@ def robustness_map(
     direction = None
     if "depthdist" in (x.name, y.name):
         feats = make_features(features_name, camera)
-        _, direction = worst_depth_direction(feats, camera, uv, depth, 0.1)
+        _, direction = critical_depth_error(feats, camera, uv, depth)
     models = [
         [nominal_model(camera, depth, {x.name: float(a), y.name: float(b)}, direction) for a in xv]
         for b in yv

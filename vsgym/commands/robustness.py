@@ -60,24 +60,15 @@ def _claims(controller: str, camera, uv, depth) -> dict:
     from vsgym.controllers import make_features
     from vsgym.controllers.robustness import (
         critical_depth_error,
-        focal_profile,
         focal_tolerance,
     )
 
-    lo, hi = focal_tolerance(controller, camera, uv, depth)
-    errors = np.linspace(-0.95, 3.0, 80 * 4 + 1)
-    prof = focal_profile(controller, camera, uv, depth, errors)
-    cert = (prof["bauer_fike"] < 1) & (prof["q_distance"] < 1)
-    i0 = int(np.argmin(np.abs(errors)))
-    a = b = i0
-    while a > 0 and cert[a - 1]:
-        a -= 1
-    while b < len(errors) - 1 and cert[b + 1]:
-        b += 1
+    stable = focal_tolerance(controller, camera, uv, depth)
+    certified = focal_tolerance(controller, camera, uv, depth, criterion="bauer_fike", n=201)
     eps, d = critical_depth_error(make_features(controller, camera), camera, uv, depth)
     return {
-        "focal_error_stable": [lo, hi],
-        "focal_error_certified": [float(errors[a]), float(errors[b])],
+        "focal_error_stable": stable,
+        "focal_error_certified": certified,
         "critical_depth_error": eps,
         "critical_depth_direction": d,
     }

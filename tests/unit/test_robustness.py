@@ -1,0 +1,219 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vsgym.cameras import PinholeCamera, UnifiedCamera
+from vsgym.controllers import make_features, point_interaction
+from vsgym.controllers import robustness as rb
+from vsgym.targets import get_target
+
+CAM = PinholeCamera(800, 400, 400, 800, 800)
+TARGET = get_target("malis7")
+UV, Z, X = rb.goal_image(CAM, TARGET)
+
+
+@dataclasses.dataclass(frozen=True)
+class NotFlagged:
+    """The invariant features without the ``intrinsics_invariant`` flag: forces the FD path."""
+
+    inner: object
+
+    @property
+    def camera(self):
+        return self.inner.camera
+
+    def value(self, uv):
+        return self.inner.value(uv)
+
+    def interaction(self, uv, depth):
+        return self.inner.interaction(uv, depth)
+
+
+@pytest.mark.parametrize("name", ["points", "invariant"])
+def test_q_is_identity_for_a_perfect_model(name):
+    Q = rb.closed_loop_matrix(make_features(name, CAM), CAM, UV, Z, Z)
+    np.testing.assert_allclose(Q, np.eye(6), atol=1e-7)
+
+
+def test_generic_true_interaction_agrees_with_the_exact_ones():
+    nominal = dataclasses.replace(CAM, f=600.0, u0=380.0, skew=0.01)
+    inv = make_features("invariant", nominal)
+    exact = rb.true_interaction(inv, CAM, UV, Z)
+    fd = rb.true_interaction(NotFlagged(inv), CAM, UV, Z)
+    assert np.abs(fd - exact).max() < 1e-5 * np.abs(exact).max()
+    # points: s = K_hat^-1 p = K_hat^-1 K m, so L = blockdiag(A) L_m with A = (K_hat^-1 K)[:2, :2]
+    A = (np.linalg.inv(nominal.K) @ CAM.K)[:2, :2]
+    L_m = point_interaction(CAM.normalize(UV), Z).reshape(-1, 2, 6)
+    expected = np.einsum("ij,njk->nik", A, L_m).reshape(-1, 6)
+    fd = rb.true_interaction(make_features("points", nominal), CAM, UV, Z)
+    assert np.abs(fd - expected).max() < 1e-6 * np.abs(expected).max()
+
+
+def test_depth_scale_error_gives_the_predicted_q():
+    """Z_hat = c Z scales the translation columns of L_hat by 1/c, so Q = diag(c I, I)."""
+    c = 1.3
+    Q = rb.closed_loop_matrix(make_features("invariant", CAM), CAM, UV, Z, c * Z)
+    np.testing.assert_allclose(Q, np.diag([c, c, c, 1, 1, 1]), atol=1e-9)
+
+
+def test_sensitivities_are_the_norms_of_the_derivatives_of_q():
+    feats = make_features("invariant", CAM)
+    mu = rb.sensitivities(feats, UV, Z)
+    names = rb.parameter_names(CAM, len(Z))
+    assert mu.shape == (len(names),) and names[0] == "f" and names[5] == "Z_1"
+    h = 1e-4
+    for i, name in enumerate(names):
+        cam, z = CAM, Z.copy()
+        if name.startswith("Z_"):
+            z[i - 5] *= 1 + h
+        else:
+            scale = CAM.f if name in ("f", "u0", "v0") else 1.0
+            cam = dataclasses.replace(CAM, **{name: getattr(CAM, name) + h * scale})
+        # true system moved by h (dimensionless), same measured pixels, model unchanged
+        L = rb.true_interaction(feats, cam, UV, z)
+        Q = np.linalg.pinv(feats.interaction(UV, Z)) @ L
+        assert np.linalg.norm(Q - np.eye(6), 2) / h == pytest.approx(mu[i], rel=2e-3)
+
+
+def test_characteristic_coefficients_have_roots_minus_eig_q():
+    rng = np.random.default_rng(0)
+    Q = np.eye(6) + 0.5 * rng.normal(size=(6, 6))
+    c = rb.characteristic_coefficients(Q)
+    assert c[-1] == pytest.approx(1.0)
+    roots = np.sort_complex(np.roots(c[::-1]))
+    np.testing.assert_allclose(roots, np.sort_complex(-np.linalg.eigvals(Q)), atol=1e-9)
+
+
+def test_routh_hurwitz_agrees_with_the_roots():
+    rng = np.random.default_rng(1)
+    coeffs = np.concatenate(
+        [
+            rb.characteristic_coefficients(np.eye(6) + s * rng.normal(size=(400, 6, 6)))
+            for s in (0.2, 0.5, 1.0)
+        ]
+    )
+    expected = np.array([np.all(np.roots(c[::-1]).real < 0) for c in coeffs])
+    assert 0.1 < expected.mean() < 0.9  # both outcomes are exercised
+    np.testing.assert_array_equal(rb.routh_hurwitz_stable(coeffs), expected)
+    assert rb.routh_hurwitz_stable(np.array([2.0, 3.0, 1.0]))  # (s+1)(s+2)
+    assert not rb.routh_hurwitz_stable(np.array([1.0, 0.0, 1.0]))  # s^2 + 1: on the axis
+    assert not rb.routh_hurwitz_stable(np.array([-2.0, 1.0, 1.0]))  # (s+2)(s-1)
+
+
+def test_kharitonov_polynomials_and_verdicts():
+    lo, hi = np.array([1.0, 2.0, 3.0, 4.0, 5.0]), np.array([10.0, 20.0, 30.0, 40.0, 50.0])
+    K = rb.kharitonov_polynomials(lo, hi)
+    np.testing.assert_array_equal(K[0], [1, 2, 30, 40, 5])
+    np.testing.assert_array_equal(K[1], [10, 20, 3, 4, 50])
+    np.testing.assert_array_equal(K[2], [1, 20, 30, 4, 5])
+    np.testing.assert_array_equal(K[3], [10, 2, 3, 40, 50])
+    rng = np.random.default_rng(2)
+    centre = rb.characteristic_coefficients(np.diag([1.0, 1.5, 2.0, 0.8, 1.2, 1.0]))
+    verdicts = []
+    for width in (0.01, 0.1, 0.3, 0.6):
+        lo, hi = centre * (1 - width), centre * (1 + width)
+        lo[-1] = hi[-1] = 1.0
+        stable = bool(rb.kharitonov_stable(lo, hi))
+        members = lo + (hi - lo) * rng.uniform(size=(2000, len(lo)))
+        members = np.concatenate([members, rb.kharitonov_polynomials(lo, hi)])
+        every = bool(rb.routh_hurwitz_stable(members).all())
+        assert every or not stable  # a stable verdict covers every member
+        verdicts.append(stable)
+    assert verdicts[0] and not verdicts[-1]
+    with pytest.raises(ValueError, match="lower <= upper"):
+        rb.kharitonov_polynomials(hi, lo)
+
+
+def test_bauer_fike_certifies_the_paper_focal_claim():
+    """mu_f = 1: a focal estimate down to half the true one is certified (paper: > 50 %)."""
+    prof = rb.focal_profile("invariant", CAM, UV, Z, [-0.45, -0.55, 0.5])
+    cert = (prof["bauer_fike"] < 1) & (prof["q_distance"] < 1)
+    np.testing.assert_array_equal(cert, [True, False, True])
+    np.testing.assert_allclose(prof["bauer_fike"], [0.45 / 0.55, 0.55 / 0.45, 0.5 / 1.5])
+    assert np.all(prof["margin"] > 0)  # eig(Q) stays stable far beyond the certificate
+
+
+def test_critical_depth_error_is_the_stability_edge():
+    feats = make_features("points", CAM)
+    eps, d = rb.critical_depth_error(feats, CAM, UV, Z, tol=1e-3)
+    assert 0 < eps < 0.1 and np.abs(d).max() == pytest.approx(1.0)
+
+    def margin(e, direction):
+        return rb.stability_margin(
+            rb.closed_loop_matrix(feats, CAM, UV, Z, Z * (1 + e * direction))
+        )
+
+    assert margin(eps * 1.01, d) < 0 < margin(eps * 0.95, d)
+    worst, _ = rb.worst_depth_direction(feats, CAM, UV, Z, eps * 0.95)
+    assert worst > 0  # no direction is unstable below eps
+
+
+def small_map(name, x, y, grid=9, **kw):
+    return rb.robustness_map(name, CAM, TARGET, rb.parse_axis(x), rb.parse_axis(y), grid=grid, **kw)
+
+
+def check_map_invariants(m):
+    assert not (m.certified & ~m.eig_stable).any()
+    for iy, ix in zip(*np.nonzero(m.kharitonov)):
+        assert m.eig_stable[m.box(iy, ix)].all()
+    assert m.kharitonov[m.nominal_index()] and m.certified[m.nominal_index()]
+
+
+@pytest.mark.parametrize(
+    "name, x, y",
+    [
+        ("invariant", "focal:-0.8:0.8", "depthdist:-0.1:0.1"),
+        ("points", "pp:-150:150", "depthdist:-0.1:0.1"),
+        ("invariant", "focal:-0.9:2.0", "pp:-200:200"),
+    ],
+)
+def test_maps_regions_are_nested(name, x, y):
+    m = small_map(name, x, y, max_iter=600)
+    check_map_invariants(m)
+    assert m.margin.shape == (9, 9) and m.converged.shape == (9, 9)
+    if "depthdist" in (x, y):
+        assert (~m.eig_stable).any()  # the map crosses the stability boundary
+    # the non-linear loop from a small displacement follows the local verdict
+    assert np.mean(m.converged == m.eig_stable) >= 0.9
+    assert not (m.converged & (m.margin < -0.01)).any()
+
+
+def test_unified_camera_xi_axis():
+    cam = UnifiedCamera(500, 300, 300, 600, 600, 1.2)
+    m = rb.robustness_map(
+        "invariant",
+        cam,
+        TARGET,
+        rb.parse_axis("xi:-0.5:0.5"),
+        rb.parse_axis("focal:-0.5:0.5"),
+        grid=5,
+        empirical=False,
+    )
+    check_map_invariants(m)
+    assert m.converged is None
+    assert len(rb.parameter_names(cam, 7)) == 13
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("foo:0:1", "axis must be one of 'focal', 'pp', 'depth', 'depthdist', 'xi'; got 'foo'"),
+        ("focal:0.1", "NAME:LOW:HIGH"),
+        ("focal:a:b", "must be numbers"),
+        ("focal:0.5:0.1", "high must be > low, got 0.5:0.1"),
+        ("depth:-1.5:0.5", "relative errors must be > -1, got low=-1.5"),
+    ],
+)
+def test_bad_axes_raise(text, message):
+    with pytest.raises(ValueError, match=message):
+        rb.parse_axis(text)
+
+
+def test_bad_map_arguments_raise():
+    with pytest.raises(ValueError, match="the xi axis needs a unified camera"):
+        small_map("invariant", "xi:-0.1:0.1", "focal:-0.1:0.1", grid=3, empirical=False)
+    with pytest.raises(ValueError, match="the two axes must differ, got 'focal' twice"):
+        small_map("invariant", "focal:-0.1:0.1", "focal:-0.2:0.2", grid=3)
+    with pytest.raises(ValueError, match="controller must be one of"):
+        small_map("lines", "focal:-0.1:0.1", "depth:-0.2:0.2", grid=3)
