@@ -60,6 +60,7 @@ __all__ = [
     "routh_hurwitz_stable",
     "kharitonov_polynomials",
     "kharitonov_stable",
+    "kharitonov_box",
     "NominalModel",
     "nominal_model",
     "worst_depth_direction",
@@ -532,6 +533,42 @@ def focal_tolerance(
             a, b = (mid, b) if passes(mid)[0] else (a, mid)
         ends.append(float(a))
     return ends[0], ends[1]
+
+
+def kharitonov_box(
+    features_name: str,
+    camera: Camera,
+    target: Target,
+    box: dict[str, tuple[float, float]],
+    *,
+    samples: int = 5,
+    desired_pose: Pose | None = None,
+) -> tuple[bool, np.ndarray]:
+    """Kharitonov verdict for a box of parameter errors ``{axis: (low, high)}`` (``AXES``).
+
+    The coefficient intervals of det(s I + Q) are the hull over ``samples`` values per
+    axis (corners included), so a stable verdict holds for every sampled model and
+    approximates the continuum between them. Returns (verdict, eig-stable per sample).
+    """
+    from vsgym.controllers import make_features
+
+    samples = positive_int("samples", samples)
+    camera = dataclasses.replace(camera, zoom=None)
+    uv, depth, _ = goal_image(camera, target, desired_pose)
+    axes = [ErrorAxis(name, *bounds) for name, bounds in box.items()]  # type: ignore[arg-type]
+    direction = None
+    if "depthdist" in box:
+        _, direction = critical_depth_error(make_features(features_name, camera), camera, uv, depth)
+    coeffs, stable = [], []
+    for point in itertools.product(*(a.values(samples) for a in axes)):
+        model = nominal_model(camera, depth, dict(zip(box, point)), direction)
+        feats = make_features(features_name, model.camera)
+        Q = closed_loop_matrix(feats, camera, uv, depth, model.depth_hat)
+        coeffs.append(characteristic_coefficients(Q))
+        stable.append(stability_margin(Q) > 0)
+    coeffs = np.array(coeffs)
+    verdict = bool(kharitonov_stable(coeffs.min(axis=0), coeffs.max(axis=0)))
+    return verdict, np.array(stable).reshape((samples,) * len(axes))
 
 
 # --- maps ----------------------------------------------------------------------------------

@@ -149,6 +149,23 @@ def test_critical_depth_error_is_the_stability_edge():
     assert worst > 0  # no direction is unstable below eps
 
 
+def test_kharitonov_box_verdicts():
+    ok, stable = rb.kharitonov_box(
+        "invariant", CAM, TARGET, {"focal": (-0.3, 0.3), "depth": (-0.05, 0.05)}, samples=4
+    )
+    assert ok and stable.shape == (4, 4) and stable.all()
+    bad, stable = rb.kharitonov_box(
+        "invariant", CAM, TARGET, {"depthdist": (-0.05, 0.05)}, samples=5
+    )
+    assert not bad and not stable.all()  # the box holds unstable models
+    # sufficient only: Q = diag(c I, I) is stable for every depth scale c > 0, yet the
+    # coefficient hull of (s + c)^3 (s + 1)^3 over c in [0.8, 1.2] is not Kharitonov-stable
+    loose, stable = rb.kharitonov_box("invariant", CAM, TARGET, {"depth": (-0.2, 0.2)})
+    assert not loose and stable.all()
+    with pytest.raises(ValueError, match="high must be > low"):
+        rb.kharitonov_box("invariant", CAM, TARGET, {"focal": (0.3, -0.3)})
+
+
 def small_map(name, x, y, grid=9, **kw):
     return rb.robustness_map(name, CAM, TARGET, rb.parse_axis(x), rb.parse_axis(y), grid=grid, **kw)
 
