@@ -38,6 +38,11 @@ figures: $(VENV)/.core
 	$(BIN)/vsgym servo --target tahri6 --camera unified --xi 1.71 --seed 0 --out runs/figures/unified
 	cp runs/figures/pinhole/servo.png docs/servo-points-pinhole-square.png
 	cp runs/figures/unified/servo.png docs/servo-points-unified-tahri6.png
+	$(BIN)/vsgym experiment malis2003 --out runs/figures/malis2003
+	cp runs/figures/malis2003/malis2003.png docs/malis2003-zoom.png
+	$(BIN)/vsgym study robustness --controller invariant --target malis7 \
+		--x focal:-0.8:0.8 --y depthdist:-0.05:0.05 --grid 41 --out runs/figures/robustness
+	cp runs/figures/robustness/robustness.png docs/robustness-invariant-malis7-focal-depthdist.png
 
 clean:
 	rm -rf $(VENV) runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis

@@ -15,6 +15,11 @@ T is the unique upper-triangular factor with a positive diagonal; its last entry
 (S[2, 2] = 1), so the third coordinate of every q_i is 1 and the feature vector holds
 (q_x, q_y) of each point only.
 
+Degrees of freedom (measured, not stated in the paper): the q_i satisfy
+(1/n) sum q_i q_i^T = I, five constraints on their 2n coordinates, so the interaction
+matrix has rank min(6, 2n - 5). The features are defined from 4 points (S positive
+definite), but a 6-DOF control law needs n >= 6 points: ``InvariantFeatures`` asks for them.
+
 Sign convention (as every interaction matrix of the suite): ds/dt = L (v, omega), with
 (v, omega) the camera velocity in the camera frame and a static target.
 """
@@ -34,6 +39,7 @@ from vsgym.geometry import invert, transform_points
 
 __all__ = [
     "MIN_POINTS",
+    "MIN_POINTS_6DOF",
     "moment_matrix",
     "upper_cholesky",
     "invariant_transform",
@@ -46,6 +52,9 @@ __all__ = [
 
 MIN_POINTS = 4
 """Fewest points of the invariant features (Malis 2003, sec. 2.3: n > 3)."""
+
+MIN_POINTS_6DOF = 6
+"""Fewest points for which L_q has rank 6 (rank min(6, 2n - 5))."""
 
 # Smallest ratio of the two principal variances of the points before they count as collinear.
 _COLLINEAR_RATIO = 1e-12
@@ -212,6 +221,9 @@ class InvariantFeatures:
 
     Args:
         camera: the controller's nominal camera model.
+
+    Raises (value, interaction): ValueError for fewer than 6 points (L_q would have rank
+    2n - 5 < 6) or collinear points.
     """
 
     camera: Camera
@@ -219,14 +231,24 @@ class InvariantFeatures:
     intrinsics_invariant: ClassVar[bool] = True
     """Same value for any intrinsics: the true L is ``interaction`` with the true camera."""
 
+    def _normalized(self, uv: Pixels) -> Normalized:
+        uv = float_array("uv", uv, (-1, 2))
+        n = uv.shape[-2] if uv.ndim >= 2 else 0
+        if n < MIN_POINTS_6DOF:
+            raise ValueError(
+                f"invariant features for 6-DOF control need at least {MIN_POINTS_6DOF} points, "
+                f"got {n} (their interaction matrix has rank 2n - 5)"
+            )
+        return self.camera.normalize(uv)
+
     def value(self, uv: Pixels) -> FloatArray:
         """(..., n, 2) pixels -> (..., 2n) features (q_x, q_y of every point)."""
-        q = invariant_points(self.camera.normalize(float_array("uv", uv, (-1, 2))))
+        q = invariant_points(self._normalized(uv))
         return q[..., :2].reshape(q.shape[:-2] + (-1,))
 
     def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
         """(..., 2n, 6) interaction matrix at ``uv``, depths in the camera's convention."""
-        m = self.camera.normalize(float_array("uv", uv, (-1, 2)))
+        m = self._normalized(uv)
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):
             raise ValueError("depth estimates must be > 0")

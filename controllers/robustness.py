@@ -444,6 +444,9 @@ def critical_depth_error(
     Returns (eps, d) with d the worst direction (max |d_i| = 1); eps = inf when Q stays
     stable up to ``upper``.
     """
+    depth = float_array("depth", depth, (-1,))
+    if stability_margin(closed_loop_matrix(features, camera, uv, depth, depth)) <= 0:
+        raise ValueError("Q is not stable even without depth error (rank-deficient features?)")
     m_up, d_up = worst_depth_direction(features, camera, uv, depth, upper, sign_only=True)
     if m_up > 0:
         return float("inf"), d_up

@@ -170,6 +170,23 @@ def test_bad_points_raise(points, message):
         invariant_points(points)
 
 
+@pytest.mark.parametrize("n", range(4, 10))
+def test_rank_of_the_interaction_matrix_is_min_6_2n_minus_5(n):
+    """(1/n) sum q q^T = I takes 5 of the 2n coordinates: n >= 6 points for 6 DOF."""
+    X = random_target(np.random.default_rng(n), n, relief=0.2, half_width=0.4).points
+    L = invariant_interaction(X[:, :2] / X[:, 2:], X[:, 2])[:, :2].reshape(-1, 6)
+    assert np.linalg.matrix_rank(L, tol=1e-9) == min(6, 2 * n - 5)
+
+
+def test_feature_set_needs_six_points():
+    cam = PinholeCamera(800, 400, 400, 800, 800)
+    uv = np.array([[100, 100], [700, 120], [650, 700], [120, 650], [400, 380.0]])
+    with pytest.raises(ValueError, match="need at least 6 points, got 5"):
+        make_features("invariant", cam).value(uv)
+    with pytest.raises(ValueError, match="need at least 6 points, got 5"):
+        make_features("invariant", cam).interaction(uv, np.ones(5))
+
+
 def test_collinear_image_raises_in_the_feature_set():
     cam = PinholeCamera(800, 400, 400, 800, 800)
     uv = np.c_[np.linspace(100, 700, 6), np.full(6, 300.0)]

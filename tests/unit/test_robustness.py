@@ -57,6 +57,15 @@ def test_depth_scale_error_gives_the_predicted_q():
     np.testing.assert_allclose(Q, np.diag([c, c, c, 1, 1, 1]), atol=1e-9)
 
 
+@pytest.mark.parametrize("e", [-0.9, -0.5, 1.0, 5.0])
+def test_focal_error_alone_gives_a_diagonal_q_for_the_invariant_features(e):
+    """Measured: f_hat = f (1 + e) gives Q = diag(1/(1+e), 1/(1+e), 1, 1+e, 1+e, 1)."""
+    model = rb.nominal_model(CAM, Z, {"focal": e})
+    Q = rb.closed_loop_matrix(make_features("invariant", model.camera), CAM, UV, Z, Z)
+    a = 1.0 + e
+    np.testing.assert_allclose(Q, np.diag([1 / a, 1 / a, 1, a, a, 1]), atol=1e-8)
+
+
 def test_sensitivities_are_the_norms_of_the_derivatives_of_q():
     feats = make_features("invariant", CAM)
     mu = rb.sensitivities(feats, UV, Z)
