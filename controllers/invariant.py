@@ -197,7 +197,9 @@ def invariant_interaction(m: Normalized, Z: FloatArray) -> FloatArray:
 
     L_q,i = T_m^-1 (L_m,i - C_i), where L_m,i is the (3, 6) interaction matrix of the
     normalized point m_i = (x_i, y_i, 1) (classic point matrix, zero third row) and
-    C_i v = A m_i, A = dT_m/dt T_m^-1 (``triangular_rate``), so that dq_i/dt = L_q,i v.
+    C_i v = A m_i, A = dT_m/dt T_m^-1 (``triangular_rate``), so that dq_i/dt = L_q,i v
+    with v = (v, omega) the camera velocity in the camera frame, target static (the sign
+    convention of ``point_interaction``).
 
     Args:
         m: (..., n, 2) normalized coordinates (true K^-1 p for the true matrix, K_hat^-1 p
@@ -247,7 +249,11 @@ class InvariantFeatures:
         return q[..., :2].reshape(q.shape[:-2] + (-1,))
 
     def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
-        """(..., 2n, 6) interaction matrix at ``uv``, depths in the camera's convention."""
+        """(..., 2n, 6) matrix L_q (Malis 2003, App. A) at ``uv``, depths as ``camera.depth``.
+
+        ds/dt = L (v, omega), camera-frame twist; for a unified camera L_m,i is the unified
+        point matrix (range depths) and the same App. A construction follows.
+        """
         m = self._normalized(uv)
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):
