@@ -244,6 +244,9 @@ def run_servo(
             new_f = np.asarray(zoom(uv, focal[ids], dt), dtype=float)
             if new_f.shape != ids.shape or not np.all(np.isfinite(new_f) & (new_f > 0)):
                 raise ValueError(f"zoom must return {len(ids)} finite focal lengths > 0")
+            lens = camera.zoom
+            if lens is not None and not all(lens.contains(f) for f in new_f):
+                raise ValueError(f"zoom left the lens range [{lens.f_min}, {lens.f_max}]")
             focal[ids[moving]] = new_f[moving]
         iterations[ids[moving]] += 1
 

@@ -119,16 +119,20 @@ def test_without_zoom_nothing_changes():
     np.testing.assert_array_equal(hold.focal[:, 0], 800.0)
 
 
-def test_zoom_returning_garbage_raises():
+@pytest.mark.parametrize(
+    "zoom, message",
+    [
+        (lambda uv, f, dt: -f, "finite focal lengths > 0"),
+        (lambda uv, f, dt: f[:0], "finite focal lengths > 0"),
+        (lambda uv, f, dt: 10 * f, r"zoom left the lens range \[400.0, 4000.0\]"),
+    ],
+)
+def test_zoom_returning_garbage_raises(zoom, message):
     tgt = get_target("square")
-    with pytest.raises(ValueError, match="finite focal lengths > 0"):
-        run_servo(
-            Recorder(),
-            PinholeCamera(800, 400, 400, 800, 800),
-            tgt,
-            pose_from_rotvec([0, 0, 0.1], [0.05, 0, -0.2]),
-            zoom=lambda uv, f, dt: -f,
-        )
+    camera = PinholeCamera(800, 400, 400, 800, 800, zoom=LENS)
+    start = pose_from_rotvec([0, 0, 0.1], [0.05, 0, -0.2])
+    with pytest.raises(ValueError, match=message):
+        run_servo(Recorder(), camera, tgt, start, zoom=zoom)
 
 
 def test_section7_experiment_converges_while_zooming():
