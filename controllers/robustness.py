@@ -65,6 +65,7 @@ __all__ = [
     "nominal_model",
     "worst_depth_direction",
     "critical_depth_error",
+    "critical_depth_errors_along",
     "focal_profile",
     "focal_tolerance",
     "RobustnessMap",
@@ -459,6 +460,44 @@ def critical_depth_error(
         else:
             hi, d_hi = mid, d
     return hi, d_hi
+
+
+def critical_depth_errors_along(
+    features: FeatureSet,
+    camera: Camera,
+    uv: Pixels,
+    depth: FloatArray,
+    directions: FloatArray,
+    *,
+    upper: float = 0.5,
+    steps: int = 500,
+) -> FloatArray:
+    """First relative error e making Q unstable along each direction (K, N), Z_i (1 + e d_i).
+
+    Scanned on ``steps`` values in (0, upper], the first crossing refined by bisection;
+    inf where Q stays stable up to ``upper``. Directions are used as given (scale them,
+    e.g. max |d_i| = 1, to read e as the largest per-point error).
+    """
+    depth = float_array("depth", depth, (-1,))
+    d = float_array("directions", directions, (depth.shape[-1],)).reshape(-1, len(depth))
+    L = true_interaction(features, camera, uv, depth)
+
+    def margins(e: FloatArray) -> FloatArray:  # e (..., K) -> (..., K)
+        z = depth * (1 + e[..., None] * d)
+        L_hat = features.interaction(np.broadcast_to(uv, z.shape + (2,)), z)
+        return stability_margin(np.linalg.pinv(L_hat) @ L)
+
+    grid = np.linspace(0, upper, positive_int("steps", steps) + 1)[1:]
+    unstable = margins(np.broadcast_to(grid[:, None], (len(grid), len(d)))) <= 0
+    found = unstable.any(axis=0)
+    first = np.argmax(unstable, axis=0)
+    hi = grid[first]
+    lo = np.where(first > 0, grid[np.maximum(first - 1, 0)], 0.0)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        bad = margins(mid) <= 0
+        hi, lo = np.where(bad, mid, hi), np.where(bad, lo, mid)
+    return np.where(found, hi, np.inf)
 
 
 def focal_profile(

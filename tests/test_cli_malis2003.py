@@ -42,7 +42,9 @@ def test_study_robustness_writes_grids(tmp_path, capsys):
     assert data["x"]["values"][0] == -0.8 and len(data["depth_direction"]) == 7
     claims = data["claims"]
     assert 0 < claims["critical_depth_error"] < 0.1
-    assert claims["focal_error_certified"][0] == pytest.approx(-0.5, abs=0.02)
+    assert claims["focal_error_certified"][0] == pytest.approx(-0.5, abs=1e-3)
+    p10, p50, _ = claims["random_directions"]["percentiles_10_50_90"]
+    assert claims["critical_depth_error"] <= p10 <= p50
     assert (tmp_path / "robustness.png").read_bytes()[:8] == PNG
 
 

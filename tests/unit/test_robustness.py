@@ -158,6 +158,18 @@ def test_critical_depth_error_is_the_stability_edge():
     assert worst > 0  # no direction is unstable below eps
 
 
+def test_worst_case_depth_error_bounds_every_direction():
+    feats = make_features("invariant", CAM)
+    eps, d = rb.critical_depth_error(feats, CAM, UV, Z, tol=1e-4)
+    rng = np.random.default_rng(3)
+    dirs = rng.uniform(-1, 1, size=(40, len(Z)))
+    dirs /= np.abs(dirs).max(axis=1, keepdims=True)
+    along = rb.critical_depth_errors_along(feats, CAM, UV, Z, np.vstack([d, dirs]), steps=100)
+    assert along[0] == pytest.approx(eps, abs=2e-4)  # the worst direction itself
+    assert np.all(along[1:] >= eps - 1e-4) and np.isfinite(along).any()
+    assert np.median(along[1:]) > 2 * eps  # a random error is less harmful than the worst
+
+
 def test_kharitonov_box_verdicts():
     ok, stable = rb.kharitonov_box(
         "invariant", CAM, TARGET, {"focal": (-0.3, 0.3), "depth": (-0.05, 0.05)}, samples=4

@@ -56,21 +56,45 @@ def _progress(stage: str, done: int, total: int) -> None:
         print(f"  {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
 
 
+def _finite_or_none(x: float) -> float | None:
+    """JSON has no infinity: None stands for "stable up to the scan's end"."""
+    return float(x) if np.isfinite(x) else None
+
+
+def _fmt(x: float | None) -> str:
+    return "none up to the scan's end" if x is None else f"{x:.4f}"
+
+
 def _claims(controller: str, camera, uv, depth) -> dict:
     from vsgym.controllers import make_features
     from vsgym.controllers.robustness import (
         critical_depth_error,
+        critical_depth_errors_along,
         focal_tolerance,
     )
 
     stable = focal_tolerance(controller, camera, uv, depth)
     certified = focal_tolerance(controller, camera, uv, depth, criterion="bauer_fike", n=201)
-    eps, d = critical_depth_error(make_features(controller, camera), camera, uv, depth)
+    feats = make_features(controller, camera)
+    eps, d = critical_depth_error(feats, camera, uv, depth)
+    rng = np.random.default_rng(0)  # random directions, max |d_i| = 1
+    dirs = rng.uniform(-1.0, 1.0, size=(200, len(depth)))
+    dirs /= np.abs(dirs).max(axis=1, keepdims=True)
+    along = critical_depth_errors_along(feats, camera, uv, depth, dirs, steps=250)
     return {
         "focal_error_stable": stable,
         "focal_error_certified": certified,
-        "critical_depth_error": eps,
+        "critical_depth_error": _finite_or_none(eps),
         "critical_depth_direction": d,
+        "random_directions": {
+            "count": len(dirs),
+            "seed": 0,
+            "upper": 0.5,
+            "percentiles_10_50_90": [
+                _finite_or_none(p) for p in np.percentile(along, [10, 50, 90], method="lower")
+            ],
+            "stable_up_to_upper": float(np.isinf(along).mean()),
+        },
     }
 
 
@@ -172,8 +196,11 @@ def _cmd(args: argparse.Namespace) -> int:
             f"{c['focal_error_stable'][1]:+.3f}; Bauer-Fike certified: "
             f"{c['focal_error_certified'][0]:+.3f} .. {c['focal_error_certified'][1]:+.3f}\n"
             f"  smallest per-point depth error making Q unstable: "
-            f"{c['critical_depth_error']:.4f} along d = "
-            f"{np.round(c['critical_depth_direction'], 3)}"
+            f"{_fmt(c['critical_depth_error'])} along d = "
+            f"{np.round(c['critical_depth_direction'], 3)}\n"
+            f"  along 200 random directions (seed 0): 10/50/90th percentiles "
+            + "/".join(_fmt(p) for p in c["random_directions"]["percentiles_10_50_90"])
+            + f", stable up to 0.5 along {c['random_directions']['stable_up_to_upper']:.0%}"
         )
     if args.out is not None:
         from vsgym.io import save_figure
