@@ -77,8 +77,7 @@ AXES: tuple[str, ...] = ("focal", "pp", "depth", "depthdist", "xi")
 """Error axes of a map: relative focal error (f_hat = f (1 + e)); principal-point shift
 in pixels (u0_hat = u0 + e, v0_hat = v0 + e); depth scale (Z_hat = Z (1 + e)); depth
 distribution (Z_hat_i = Z_i (1 + e d_i) along the worst direction d at the critical
-error, max |d_i| = 1);
-xi (xi_hat = xi + e, unified camera only)."""
+error, max |d_i| = 1); xi (xi_hat = xi + e, unified camera only)."""
 
 _INTRINSICS: tuple[str, ...] = ("f", "aspect", "skew", "u0", "v0")
 
