@@ -151,6 +151,9 @@ def model_reference(
 
     Returns:
         (n, 3) invariant points q_i* = T_m^-1 m_i.
+
+    ``IBVS`` takes a reference image: the pixels of the model seen by any pinhole camera
+    at ``desired_pose`` (e.g. the nominal one) have exactly these q_i*.
     """
     X = transform_points(invert(float_array("desired_pose", desired_pose, (4, 4))), points)
     cam = camera if camera is not None else PinholeCamera(1.0, 0.0, 0.0, 1, 1)

@@ -156,3 +156,24 @@ def test_experiment_config_is_checked():
         Malis2003Config(f0=100.0)
     with pytest.raises(ValueError, match="f_hat must be > 0"):
         Malis2003Config(f_hat=-600.0)
+
+
+@pytest.mark.parametrize("features", ["invariant", "points"])
+def test_random_focal_at_every_iteration(features):
+    """Only the invariant error ignores a focal that jumps at every iteration (never f*)."""
+    tgt = get_target("malis7")
+    rng = np.random.default_rng(0)
+    jump = lambda uv, f, dt: rng.uniform(2200.0, 3400.0, size=f.shape)  # noqa: E731
+    ref = PinholeCamera(2000, 384, 288, 768, 576)
+    X = transform_points(invert(tgt.desired_pose), tgt.points)
+    uv_star, _ = ref.project(X)
+    nominal = PinholeCamera(1500, 384, 288, 768, 576)
+    ctrl = IBVS(make_features(features, nominal), uv_star, X[:, 2], gain=0.2, depth="desired")
+    start = tgt.desired_pose @ pose_from_rotvec(np.deg2rad([2, -4, 5]), [0.04, -0.02, 0.05])
+    res = run_servo(ctrl, ref, tgt, start, zoom=jump, max_iter=600)
+    assert np.ptp(res.focal[:, 0][np.isfinite(res.focal[:, 0])]) > 800
+    if features == "invariant":
+        assert res.status[0] == "converged"
+        assert res.translation_error[0] < 1e-3 and res.rotation_error[0] < np.deg2rad(0.1)
+    else:  # the apparent scale keeps lying: the camera backs off, far from the goal
+        assert res.status[0] != "converged" and res.translation_error[0] > 0.05
