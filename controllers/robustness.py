@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -642,7 +642,6 @@ class RobustnessMap:
     converged: np.ndarray | None = None
     iterations: np.ndarray | None = None
     direction: FloatArray | None = None
-    info: dict = field(default_factory=dict)
 
     @property
     def eig_stable(self) -> np.ndarray:
