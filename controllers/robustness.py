@@ -40,8 +40,9 @@ from scipy.optimize import minimize
 from vsgym._checks import choice, finite_scalar, float_array, positive_int
 from vsgym._types import FloatArray, Pixels, Pose
 from vsgym.cameras import Camera, UnifiedCamera
+from vsgym.controllers.finite_difference import numerical_interaction
 from vsgym.controllers.ibvs import IBVS, FeatureSet
-from vsgym.geometry import invert, pose_from_rotvec, se3_exp, transform_points
+from vsgym.geometry import invert, pose_from_rotvec, transform_points
 from vsgym.targets import Target
 
 __all__ = [
@@ -93,20 +94,6 @@ def goal_image(camera: Camera, target: Target, desired_pose: Pose | None = None)
     return uv, camera.depth(X), X
 
 
-def _fd_interaction(value: Callable, camera: Camera, X: FloatArray, h: float) -> FloatArray:
-    """(..., k, 6) central differences of value(camera.project(X)) under camera twists."""
-    cols = []
-    for k in range(6):
-        tw = np.zeros(6)
-        tw[k] = h
-        plus = transform_points(invert(se3_exp(tw)), X)
-        minus = transform_points(invert(se3_exp(-tw)), X)
-        s_p = value(camera.project(plus)[0])
-        s_m = value(camera.project(minus)[0])
-        cols.append((s_p - s_m) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
 def true_interaction(
     features: FeatureSet, camera: Camera, uv: Pixels, depth: FloatArray, *, h: float = 1e-6
 ) -> FloatArray:
@@ -124,7 +111,7 @@ def true_interaction(
         true_features = dataclasses.replace(features, camera=camera)
         return true_features.interaction(np.broadcast_to(uv, depth.shape + (2,)), depth)
     X = camera.ray_to_point(camera.normalize(uv), depth)
-    return _fd_interaction(features.value, camera, X, h)
+    return numerical_interaction(lambda Y: features.value(camera.project(Y)[0]), X, h)
 
 
 def closed_loop_matrix(
