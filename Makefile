@@ -66,6 +66,11 @@ figures: $(VENV)/.core
 	cp runs/figures/table1-noisy/convergence.png docs/convergence-table1-noisy.png
 	cp runs/figures/table2/convergence.png docs/convergence-table2.png
 	cp runs/figures/table1-fisheye/convergence.png docs/convergence-table1-fisheye.png
+	$(BIN)/vsgym experiment malis2003 --out runs/figures/malis2003
+	cp runs/figures/malis2003/malis2003.png docs/malis2003-zoom.png
+	$(BIN)/vsgym study robustness --controller invariant --target malis7 \
+		--x focal:-0.8:0.8 --y depthdist:-0.05:0.05 --grid 41 --out runs/figures/robustness
+	cp runs/figures/robustness/robustness.png docs/robustness-invariant-malis7-focal-depthdist.png
 
 clean:
 	rm -rf $(VENV) .venv-bench runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis

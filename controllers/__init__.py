@@ -10,6 +10,12 @@ from collections.abc import Callable
 from vsgym._checks import choice
 from vsgym.cameras import Camera
 from vsgym.controllers.ibvs import DEPTH_MODES, IBVS, INTERACTION_MODES, AdaptiveGain, FeatureSet
+from vsgym.controllers.invariant import (
+    InvariantFeatures,
+    invariant_interaction,
+    invariant_points,
+    model_reference,
+)
 from vsgym.controllers.points import (
     PointFeatures,
     point_interaction,
@@ -25,11 +31,15 @@ __all__ = [
     "FeatureSet",
     "IBVS",
     "INTERACTION_MODES",
+    "InvariantFeatures",
     "PointFeatures",
     "SphereFeatures",
     "make_sphere_features",
     "select_triangles",
+    "invariant_interaction",
+    "invariant_points",
     "make_features",
+    "model_reference",
     "point_interaction",
     "unified_point_interaction",
 ]
@@ -50,10 +60,12 @@ FEATURE_SETS: dict[str, Callable[[Camera, Target | None], FeatureSet]] = {
     "sdelta-all": _sphere("sdelta", "all"),
     "it": _sphere("it", "selected"),
     "it-all": _sphere("it", "all"),
+    "invariant": lambda camera, target: InvariantFeatures(camera),
 }
 """Feature-set factories ``(camera, target) -> FeatureSet`` by the name the CLI and
 studies use: image points; s_delta and I_t sphere features (Tahri 2010) on the paper's
-4 selected triangles or on all triangles, plus centroid and orientation."""
+4 selected triangles or on all triangles, plus centroid and orientation; Malis'
+intrinsics-invariant points (2003)."""
 
 
 def make_features(name: str, camera: Camera, target: Target | None = None) -> FeatureSet:
