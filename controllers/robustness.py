@@ -111,7 +111,12 @@ def true_interaction(
         true_features = dataclasses.replace(features, camera=camera)
         return true_features.interaction(np.broadcast_to(uv, depth.shape + (2,)), depth)
     X = camera.ray_to_point(camera.normalize(uv), depth)
-    return numerical_interaction(lambda Y: features.value(camera.project(Y)[0]), X, h)
+    # differentiate the error, not the raw value: they differ for wrapped or averaged
+    # features (the sphere features' orientation)
+    s0 = features.value(uv)
+    return numerical_interaction(
+        lambda Y: features.error(features.value(camera.project(Y)[0]), s0), X, h
+    )
 
 
 def closed_loop_matrix(

@@ -255,3 +255,18 @@ def test_bad_map_arguments_raise():
         small_map("invariant", "focal:-0.1:0.1", "focal:-0.2:0.2", grid=3)
     with pytest.raises(ValueError, match="controller must be one of"):
         small_map("lines", "focal:-0.1:0.1", "depth:-0.2:0.2", grid=3)
+
+
+@pytest.mark.parametrize("name", ["sdelta", "it", "points", "invariant"])
+def test_exact_model_gives_identity_q_for_every_feature_set(name):
+    """With the true camera and depths, Q = L^+ L = I, the sphere features included."""
+    cam = PinholeCamera(800, 400, 400, 800, 800)
+    target = get_target("tahri6")
+    uv, depth, _ = rb.goal_image(cam, target)
+    Q = rb.closed_loop_matrix(make_features(name, cam, target), cam, uv, depth, depth)
+    np.testing.assert_allclose(Q, np.eye(6), atol=1e-5)
+    # and a focal error still leaves sdelta locally stable on this target
+    if name == "sdelta":
+        wrong = dataclasses.replace(cam, f=1.3 * cam.f)
+        Q = rb.closed_loop_matrix(make_features(name, wrong, target), cam, uv, depth, depth)
+        assert rb.stability_margin(Q) > 0
