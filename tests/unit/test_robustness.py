@@ -26,6 +26,9 @@ class NotFlagged:
     def value(self, uv):
         return self.inner.value(uv)
 
+    def error(self, s, s_star):
+        return self.inner.error(s, s_star)
+
     def interaction(self, uv, depth):
         return self.inner.interaction(uv, depth)
 
