@@ -28,6 +28,12 @@ class AnalyticPolicy:
         gain: lambda, 1/s (the twist is -lambda L^+ e in m/s and rad/s).
         interaction: "current", "desired" or "mean" (see ``vsgym.controllers.IBVS``).
 
+    In a zoom env, the focal rate comes from the heuristic zoom law
+    (``vsgym.controllers.zoom.BorderSizeZoom``: zoom out near the border, keep the size
+    in a band), and controllers whose features depend on the intrinsics see the pixels
+    rescaled to the reference focal (the zoom encoder gives f / f0; pixels scale about
+    the principal point with f); the invariant controller needs no such correction.
+
     Call ``reset(env)`` after each ``env.reset`` (it reads the new nominal model), then
     ``policy(obs)`` at every step.
     """
@@ -50,6 +56,13 @@ class AnalyticPolicy:
             raise ValueError("reset the env before the policy: it has no nominal model yet")
         self._model = model
         feats = make_features(self.name, model.camera, model.target)
+        self._zoom_law = None
+        if model.zoom is not None:
+            from vsgym.controllers.zoom import BorderSizeZoom
+
+            cam = model.camera
+            self._zoom_law = BorderSizeZoom(cam.width, cam.height, model.zoom)
+        self._invariant = getattr(feats, "intrinsics_invariant", False)
         # depths: the nominal ones at the goal, scaled by the apparent size (no oracle)
         self._ibvs = IBVS(
             feats,
@@ -77,10 +90,18 @@ class AnalyticPolicy:
         visible = np.asarray(feats[4 * n : 5 * n]) > 0.5
         if not visible.all():  # a lost point: stop (the env ends the episode)
             return np.zeros(6 + (m.zoom is not None), dtype=np.float32)
-        v = self.twist(uv)
+        if m.zoom is None:
+            v = self.twist(uv)
+        else:
+            lens = m.zoom
+            focal = lens.f_min + (float(feats[5 * n]) + 1) / 2 * (lens.f_max - lens.f_min)
+            p0 = np.array([m.camera.u0, m.camera.v0])
+            v = self.twist(uv if self._invariant else p0 + (m.focal0 / focal) * (uv - p0))
         if not np.all(np.isfinite(v)):
             v = np.zeros(6)
         action = np.clip(v / m.max_twist, -1.0, 1.0)
         if m.zoom is not None:
-            action = np.append(action, 0.0)  # hold the focal length
+            new_focal = self._zoom_law(uv[None], np.array([focal]), m.dt)[0]
+            rate = (new_focal - focal) / (m.dt * lens.max_rate)
+            action = np.append(action, np.clip(rate, -1.0, 1.0))
         return action.astype(np.float32)

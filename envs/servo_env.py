@@ -40,6 +40,10 @@ class NominalModel:
             in the nominal camera's convention (``camera.depth``).
         max_twist: (6,) twist of a unit action (m/s, rad/s).
         zoom: the lens of a zoom env, else None.
+        dt: duration of a step, seconds.
+        focal0: the true focal length at the start of the episode, at which the reference
+            image was taken (a zoom env changes the focal during the episode; a zoom
+            encoder tells the controller the ratio f / focal0).
     """
 
     camera: Camera
@@ -48,6 +52,8 @@ class NominalModel:
     depth_star: np.ndarray
     max_twist: np.ndarray
     zoom: ZoomLens | None = None
+    dt: float = 1.0 / 30.0
+    focal0: float = 0.0
 
 
 class ServoEnv(gym.Env):
@@ -298,7 +304,14 @@ class ServoEnv(gym.Env):
         X_star = transform_points(invert(self.target.desired_pose), self.target.points)
         depth = model.depth(X_star) * (1 + rng.uniform(-e["depth"], e["depth"], self.n_points))
         return NominalModel(
-            model, self.target, self._uv_star.copy(), depth, self.max_twist, cam.zoom
+            model,
+            self.target,
+            self._uv_star.copy(),
+            depth,
+            self.max_twist,
+            cam.zoom,
+            self.robot.dt,
+            cam.f,
         )
 
     # --- Gymnasium API ----------------------------------------------------------------
