@@ -15,7 +15,8 @@ Back ends: PyBullet's TinyRenderer (CPU, no window) or its EGL plugin (OpenGL, h
 llvmpipe). The EGL plugin replaces TinyRenderer for *every* image of the client it is
 loaded into and only draws bodies created after it was loaded, so the choice is per client
 and made when the world is built: call ``load_egl`` right after connecting and before
-loading any body (``prefers_egl`` says whether an image size is worth it). Measured on a
+loading any body (``prefers_egl`` says whether an image size is worth it), and
+``forget_egl`` before disconnecting it. Measured on a
 2-core machine: TinyRenderer draws a 128x128 view in about 1 ms plus the scene's cost;
 EGL has a floor of 10-20 ms per image and wins only from about 512 px up.
 
@@ -45,6 +46,7 @@ __all__ = [
     "egl_available",
     "load_egl",
     "egl_loaded",
+    "forget_egl",
     "prefers_egl",
     "EGL_MIN_SIZE",
     "EGL_MAX_SIZE",
@@ -133,6 +135,15 @@ def load_egl(client_id: int) -> bool:
         return False
     _EGL_PLUGINS[client_id] = plugin
     return True
+
+
+def forget_egl(client_id: int) -> None:
+    """Forget that a client holds the EGL plugin; call it before disconnecting that client.
+
+    PyBullet reuses client ids, so a world that loaded EGL must call this when it closes,
+    or a later client with the same id would be taken for an EGL one. Safe to call twice.
+    """
+    _EGL_PLUGINS.pop(client_id, None)
 
 
 def prefers_egl(width: int, height: int) -> bool:

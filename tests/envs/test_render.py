@@ -15,6 +15,8 @@ from vsgym.envs.render import (  # noqa: E402
     PinholeRenderer,
     RenderedImage,
     egl_available,
+    egl_loaded,
+    forget_egl,
     load_egl,
     projection_matrix,
     renderer_for,
@@ -75,6 +77,9 @@ class Scene:
             )
 
     def close(self):
+        forget_egl(self.client)
+        forget_egl(self.client)  # safe twice
+        assert not egl_loaded(self.client)
         p.disconnect(physicsClientId=self.client)
 
 
