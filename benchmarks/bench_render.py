@@ -67,6 +67,7 @@ def timings(repeats: int) -> list[tuple[str, float]]:
     build_scene(client)
     pin = PinholeRenderer(client, renderer="tiny")
     fish = FisheyeRenderer(client, FISHEYE, face_size=128)
+    fish256 = FisheyeRenderer(client, FISHEYE, face_size=256)
     img128 = pin.render(PIN_128, T_WC).rgb
     img640 = pin.render(PIN_VGA, T_WC).rgb
     fish_img = fish.render(T_WC).rgb
@@ -83,6 +84,10 @@ def timings(repeats: int) -> list[tuple[str, float]]:
             median_ms(lambda: fish.render(T_WC), repeats),
         ),
         ("  of which the remap", median_ms(lambda: fish.remap(fish._rgba), repeats)),
+        (
+            f"tiny fisheye 640x480 ({len(fish.faces)} faces of 256 px + remap)",
+            median_ms(lambda: fish256.render(T_WC), repeats),
+        ),
         (
             "tiny pinhole 1024x768",
             median_ms(lambda: pin.render(PinholeCamera(887, 512, 384, 1024, 768), T_WC), repeats),

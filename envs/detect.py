@@ -182,10 +182,11 @@ def detect_blobs(
     K = len(palette)
     W = img.shape[1]
     shift = 8 - _BITS
-    q = img[..., :3] >> shift
-    index = (q[..., 0].astype(np.intp) << (2 * _BITS)) | (q[..., 1].astype(np.intp) << _BITS)
-    index |= q[..., 2]
-    labels = table[index].reshape(-1)
+    # per channel, widened first: faster than shifting the (often strided) image at once
+    index = (img[..., 0].astype(np.uint32) >> shift) << (2 * _BITS)
+    index |= (img[..., 1].astype(np.uint32) >> shift) << _BITS
+    index |= img[..., 2] >> shift
+    labels = np.take(table, index).reshape(-1)
     hit = np.flatnonzero(labels < K)
     lab = labels[hit].astype(np.intp)
     counts = np.bincount(lab, minlength=K)[:K]

@@ -79,7 +79,8 @@ class RenderedImage:
     """One camera image with the intrinsics and the pose it was taken with.
 
     Attributes:
-        rgb: (H, W, 3) uint8 colour image, row 0 at the top.
+        rgb: (H, W, 3) uint8 colour image, row 0 at the top (a strided view of a fresh
+            RGBA buffer: ``np.ascontiguousarray`` it where a library needs contiguity).
         depth: (H, W) float32 metres, or None unless asked: the camera-frame z of the
             surface seen through each pixel for a pinhole camera, its range (distance from
             the centre) for a fisheye camera; ``far`` where no surface is hit and 0 at
@@ -287,7 +288,7 @@ class PinholeRenderer:
                 f"got a {camera.width}x{camera.height} camera"
             )
         rgba, zbuf = self._draw(camera, view)
-        rgb = np.ascontiguousarray(rgba[..., :3])
+        rgb = rgba[..., :3]
         dep = self._metres(zbuf) if depth else None
         return RenderedImage(rgb, dep, camera, np.array(T_wc, dtype=float), self.backend)
 
