@@ -2,9 +2,10 @@
 
     python benchmarks/bench_render.py [--repeats 30] [--trials 20]
 
-The scene is a grey board holding the eight palette discs in front of the camera (no
-arm: an eye-in-hand camera does not need the arm's links, and TinyRenderer does no
-culling, so a world should hide them from the render). Times are medians over repeats.
+The scene is a grey board holding the eight palette discs in front of the camera and
+the xArm6 behind it. TinyRenderer does no culling, so the arm costs even out of view;
+an eye-in-hand camera does not need it, and the renderers leave it out (``hide``).
+Times are medians over repeats.
 The error table places one disc at a time, facing the camera centre, at random
 positions over the image with an apparent diameter of 4 to 32 px, and compares its
 detected centroid with the exact projection of its centre.
@@ -13,10 +14,12 @@ detected centroid with the exact projection of its centre.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 import pybullet as p
+import pybullet_data
 from scipy.spatial.transform import Rotation
 
 from vsgym.cameras import PinholeCamera, UnifiedCamera
@@ -65,15 +68,30 @@ def median_ms(fn, repeats: int) -> float:
 def timings(repeats: int) -> list[tuple[str, float]]:
     client = p.connect(p.DIRECT)
     build_scene(client)
-    pin = PinholeRenderer(client, renderer="tiny")
-    fish = FisheyeRenderer(client, FISHEYE, face_size=128)
-    fish256 = FisheyeRenderer(client, FISHEYE, face_size=256)
+    # the xArm6 behind the camera, out of view: TinyRenderer still pays for it
+    arm = p.loadURDF(
+        os.path.join(pybullet_data.getDataPath(), "xarm/xarm6_robot.urdf"),
+        [0, 0, -0.6],
+        useFixedBase=True,
+        physicsClientId=client,
+    )
+    with_arm = PinholeRenderer(client, renderer="tiny")
+    pin = PinholeRenderer(client, renderer="tiny", hide=(arm,))
+    fish = FisheyeRenderer(client, FISHEYE, face_size=128, hide=(arm,))
+    fish256 = FisheyeRenderer(client, FISHEYE, face_size=256, hide=(arm,))
     img128 = pin.render(PIN_128, T_WC).rgb
     img640 = pin.render(PIN_VGA, T_WC).rgb
     fish_img = fish.render(T_WC).rgb
     assert detect_blobs(img640).found.all() and detect_blobs(fish_img).found.all()
     rows = [
-        ("tiny pinhole 128x128", median_ms(lambda: pin.render(PIN_128, T_WC), repeats)),
+        (
+            "tiny pinhole 128x128, arm out of view, drawn",
+            median_ms(lambda: with_arm.render(PIN_128, T_WC), repeats),
+        ),
+        (
+            "tiny pinhole 128x128 (arm hidden from here on)",
+            median_ms(lambda: pin.render(PIN_128, T_WC), repeats),
+        ),
         (
             "tiny pinhole 128x128 + depth",
             median_ms(lambda: pin.render(PIN_128, T_WC, depth=True), repeats),

@@ -220,6 +220,50 @@ def _check_range(near: float, far: float) -> tuple[float, float]:
     return near, far
 
 
+class _Hidden:
+    """Context that makes bodies transparent (alpha 0) while images are drawn.
+
+    TinyRenderer skips transparent shapes, and it does no culling: an eye-in-hand camera
+    that need not see the arm saves the arm's whole cost (about 8 ms of a 10 ms 128x128
+    view of the xArm6). Colours are read on entry and restored per link on exit (a link
+    with several differently coloured visual shapes comes back in its first one's).
+    """
+
+    def __init__(self, client_id: int, bodies: tuple[int, ...]) -> None:
+        self.client_id, self.bodies = client_id, bodies
+        self._saved: list[tuple[int, int, list[float]]] = []
+
+    def __enter__(self) -> None:
+        seen = set()
+        for body in self.bodies:
+            for shape in p.getVisualShapeData(body, physicsClientId=self.client_id):
+                link = shape[1]
+                if (body, link) not in seen:
+                    seen.add((body, link))
+                    self._saved.append((body, link, list(shape[7])))
+        for body, link, rgba in self._saved:
+            p.changeVisualShape(
+                body, link, rgbaColor=rgba[:3] + [0.0], physicsClientId=self.client_id
+            )
+
+    def __exit__(self, *exc) -> None:
+        for body, link, rgba in self._saved:
+            p.changeVisualShape(body, link, rgbaColor=rgba, physicsClientId=self.client_id)
+        self._saved.clear()
+
+
+def _check_bodies(client_id: int, hide) -> tuple[int, ...]:
+    bodies = tuple(hide)
+    n = p.getNumBodies(physicsClientId=client_id)
+    known = {p.getBodyUniqueId(i, physicsClientId=client_id) for i in range(n)}
+    for b in bodies:
+        if isinstance(b, bool) or not isinstance(b, (int, np.integer)):
+            raise TypeError(f"hide must hold body ids (int), got {b!r}")
+        if b not in known:
+            raise ValueError(f"hide: no body {b!r} in client {client_id}")
+    return tuple(int(b) for b in bodies)
+
+
 # --- pinhole ----------------------------------------------------------------------------
 class PinholeRenderer:
     """Renders pinhole camera images from a PyBullet client.
@@ -230,10 +274,14 @@ class PinholeRenderer:
         renderer: ``"tiny"`` (TinyRenderer), ``"egl"`` (the EGL plugin, which must have
             been loaded into the client with ``load_egl``) or ``"auto"`` (EGL where it is
             loaded into the client, TinyRenderer otherwise).
+        hide: ids of bodies left out of the images (made transparent while drawing),
+            typically the arm that carries the camera.
 
     Raises:
-        ValueError: an unknown renderer, a bad range, ``"egl"`` on a client without the
-            plugin, or ``"tiny"`` on a client with it (the plugin replaces TinyRenderer).
+        TypeError: ``hide`` holds a non-integer.
+        ValueError: an unknown renderer, a bad range, an unknown body in ``hide``,
+            ``"egl"`` on a client without the plugin, or ``"tiny"`` on a client with it
+            (the plugin replaces TinyRenderer).
     """
 
     def __init__(
@@ -243,8 +291,10 @@ class PinholeRenderer:
         near: float = 0.01,
         far: float = 10.0,
         renderer: Literal["tiny", "egl", "auto"] = "auto",
+        hide: tuple[int, ...] = (),
     ) -> None:
         self.client_id = _client(client_id)
+        self.hide = _check_bodies(self.client_id, hide)
         self.near, self.far = _check_range(near, far)
         choice("renderer", renderer, ("tiny", "egl", "auto"))
         has_egl = egl_loaded(self.client_id)
@@ -287,7 +337,8 @@ class PinholeRenderer:
                 f"the EGL plugin draws at most {EGL_MAX_SIZE[0]}x{EGL_MAX_SIZE[1]} exactly, "
                 f"got a {camera.width}x{camera.height} camera"
             )
-        rgba, zbuf = self._draw(camera, view)
+        with _Hidden(self.client_id, self.hide):
+            rgba, zbuf = self._draw(camera, view)
         rgb = rgba[..., :3]
         dep = self._metres(zbuf) if depth else None
         return RenderedImage(rgb, dep, camera, np.array(T_wc, dtype=float), self.backend)
@@ -363,10 +414,12 @@ class FisheyeRenderer:
             the fisheye's resolution near the axis, about f / (1 + xi) px per radian
             against face_size / 2 for the faces.
         near, far: clipping distances along each face's axis, metres.
+        hide: ids of bodies left out of the images (made transparent while drawing),
+            typically the arm that carries the camera.
 
     Raises:
-        TypeError: ``camera`` is not a ``UnifiedCamera``.
-        ValueError: bad ``face_size``, ``near`` or ``far``.
+        TypeError: ``camera`` is not a ``UnifiedCamera``, or ``hide`` holds a non-integer.
+        ValueError: bad ``face_size``, ``near``, ``far`` or body id.
     """
 
     def __init__(
@@ -377,6 +430,7 @@ class FisheyeRenderer:
         face_size: int = 128,
         near: float = 0.01,
         far: float = 10.0,
+        hide: tuple[int, ...] = (),
     ) -> None:
         if not isinstance(camera, UnifiedCamera):
             raise TypeError(
@@ -385,7 +439,7 @@ class FisheyeRenderer:
             )
         self.camera = camera
         self.face_size = positive_int("face_size", face_size)
-        self._pinhole = PinholeRenderer(client_id, near=near, far=far)
+        self._pinhole = PinholeRenderer(client_id, near=near, far=far, hide=hide)
         self.client_id, self.backend = self._pinhole.client_id, self._pinhole.backend
         if self.backend == "egl" and self.face_size > min(EGL_MAX_SIZE):
             raise ValueError(
@@ -395,7 +449,12 @@ class FisheyeRenderer:
         self.face_camera = PinholeCamera(n / 2, n / 2, n / 2, n, n)
         self.valid = camera.valid_mask()
         self.faces, self._lut, self._range_scale = self._lookup()
-        self._rotations = [CUBE_FACES[name] for name in self.faces]
+        # view of a face = GL_from_face @ T_fc @ T_cw = (GL T_fc GL) @ view of the camera
+        self._face_views = []
+        for name in self.faces:
+            T_fc = np.eye(4)
+            T_fc[:3, :3] = CUBE_FACES[name].T
+            self._face_views.append(_GL_FROM_CAMERA @ T_fc @ _GL_FROM_CAMERA)
         self._rgba = np.zeros(len(self.faces) * n * n + 1, dtype=np.uint32)  # last: black
         self._zbuf = np.ones(len(self.faces) * n * n + 1, dtype=np.float32)
 
@@ -432,21 +491,22 @@ class FisheyeRenderer:
             ValueError: ``T_wc`` is not a rigid pose.
         """
         view_c = view_matrix(T_wc)  # validates T_wc
-        n2 = self.face_size**2
-        for k, R_cf in enumerate(self._rotations):
-            T_cf = np.eye(4)
-            T_cf[:3, :3] = R_cf
-            # view of the face = GL_from_face @ T_fc @ T_cw, T_fc = T_cf^-1
-            view = _GL_FROM_CAMERA @ invert(T_cf) @ _GL_FROM_CAMERA @ view_c
-            rgba, zbuf = self._pinhole._draw(self.face_camera, view)
-            self._rgba[k * n2 : (k + 1) * n2] = rgba.reshape(-1).view(np.uint32)
-            if depth:
-                self._zbuf[k * n2 : (k + 1) * n2] = zbuf.reshape(-1)
+        with _Hidden(self.client_id, self._pinhole.hide):
+            self._draw_faces(view_c, depth)
         rgb = self.remap(self._rgba)
         dep = None
         if depth:
             dep = self._pinhole._metres(self._zbuf[self._lut]) * self._range_scale
         return RenderedImage(rgb, dep, self.camera, np.array(T_wc, dtype=float), self.backend)
+
+    def _draw_faces(self, view_c: FloatArray, depth: bool) -> None:
+        """Draw every needed face into the packed buffers, given the camera's view matrix."""
+        n2 = self.face_size**2
+        for k, face_from_camera in enumerate(self._face_views):
+            rgba, zbuf = self._pinhole._draw(self.face_camera, face_from_camera @ view_c)
+            self._rgba[k * n2 : (k + 1) * n2] = rgba.reshape(-1).view(np.uint32)
+            if depth:
+                self._zbuf[k * n2 : (k + 1) * n2] = zbuf.reshape(-1)
 
     def remap(self, faces_rgba: np.ndarray) -> np.ndarray:
         """Fisheye RGB (H, W, 3) uint8 from the stacked faces' RGBA packed as uint32.

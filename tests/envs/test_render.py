@@ -60,6 +60,10 @@ class Scene:
             )
             self.discs[k] = p.createMultiBody(0, -1, shape, physicsClientId=self.client)
             self.radius[k] = radius
+        self.place_body(self.discs[k], T_wc, X_c)
+
+    def place_body(self, body, T_wc, X_c):
+        """Body centred at camera-frame X_c, its z axis along the ray from the camera."""
         z = X_c / np.linalg.norm(X_c)
         x = np.cross([0.0, 1.0, 0.0], z)
         x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0, 0])
@@ -67,7 +71,7 @@ class Scene:
         X_w = transform_points(T_wc, X_c[None])[0]
         quat = Rotation.from_matrix(T_wc[:3, :3] @ R_c).as_quat()
         p.resetBasePositionAndOrientation(
-            self.discs[k], X_w.tolist(), quat.tolist(), physicsClientId=self.client
+            body, X_w.tolist(), quat.tolist(), physicsClientId=self.client
         )
 
     def park(self):
@@ -263,6 +267,39 @@ def test_egl_matches_projection():
             renderer.render(PinholeCamera(700, 400, 400, 800, 800), T_WC)
     finally:
         scene.close()
+
+
+def test_hidden_bodies_are_left_out_and_restored(scene):
+    camera = PINHOLES["centred"]
+    X = np.array([0.0, 0.0, 1.0])
+    scene.park()
+    scene.place(0, T_WC, X, radius=0.03)
+    wall_shape = p.createVisualShape(
+        p.GEOM_BOX,
+        halfExtents=[1, 1, 0.01],
+        rgbaColor=[0.2, 0.3, 0.4, 1],
+        physicsClientId=scene.client,
+    )
+    wall = p.createMultiBody(0, -1, wall_shape, physicsClientId=scene.client)
+    scene.place_body(wall, T_WC, np.array([0.0, 0.0, 0.5]))
+    try:
+        blocked = detect_blobs(PinholeRenderer(scene.client).render(camera, T_WC).rgb)
+        assert not blocked.found[0]
+        for make in (
+            lambda: PinholeRenderer(scene.client, hide=(wall,)).render(camera, T_WC),
+            lambda: FisheyeRenderer(
+                scene.client, UnifiedCamera(300, 80, 60, 160, 120, 0.5), hide=[wall]
+            ).render(T_WC),
+        ):
+            assert detect_blobs(make().rgb).found[0]
+            rgba = p.getVisualShapeData(wall, physicsClientId=scene.client)[0][7]
+            np.testing.assert_allclose(rgba, [0.2, 0.3, 0.4, 1], atol=1e-6)
+        with pytest.raises(TypeError, match="hide"):
+            PinholeRenderer(scene.client, hide=("arm",))
+        with pytest.raises(ValueError, match="hide"):
+            PinholeRenderer(scene.client, hide=(wall + 100,))
+    finally:
+        p.removeBody(wall, physicsClientId=scene.client)
 
 
 def test_rendered_image_is_a_frozen_record(scene):
