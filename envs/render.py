@@ -16,9 +16,11 @@ llvmpipe). The EGL plugin replaces TinyRenderer for *every* image of the client 
 loaded into and only draws bodies created after it was loaded, so the choice is per client
 and made when the world is built: call ``load_egl`` right after connecting and before
 loading any body (``prefers_egl`` says whether an image size is worth it), and
-``forget_egl`` before disconnecting it. Measured on a
-2-core machine: TinyRenderer draws a 128x128 view in about 1 ms plus the scene's cost;
-EGL has a floor of 10-20 ms per image and wins only from about 512 px up.
+``forget_egl`` before disconnecting. Measured on a 2-core machine: TinyRenderer draws a
+128x128 view in about 1 ms plus the cost of the pixels surfaces cover; EGL has a floor of
+10-20 ms per image and wins only from about 512 px up. TinyRenderer does no culling, so
+bodies out of view still cost: ``hide`` leaves bodies (the arm) out of the images by
+making them transparent while drawing (in a GUI client they may flicker).
 
 Conventions: camera frame x right, y down, z forward; ``T_wc`` maps camera-frame
 coordinates into the world frame. No function here creates a PyBullet client.
@@ -83,8 +85,8 @@ class RenderedImage:
             RGBA buffer: ``np.ascontiguousarray`` it where a library needs contiguity).
         depth: (H, W) float32 metres, or None unless asked: the camera-frame z of the
             surface seen through each pixel for a pinhole camera, its range (distance from
-            the centre) for a fisheye camera; ``far`` where no surface is hit and 0 at
-            fisheye pixels that are no ray of the model.
+            the centre) for a fisheye camera; the far plane's distance along the pixel's
+            ray where no surface is hit, 0 at fisheye pixels that are no ray of the model.
         camera: the camera model (``PinholeCamera`` or ``UnifiedCamera``).
         pose: (4, 4) ``T_wc``, the camera pose in the world frame (camera frame x right,
             y down, z forward).
