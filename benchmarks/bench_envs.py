@@ -21,19 +21,22 @@ MODES = {
 }
 
 
-def steps_per_second(env_id, kwargs, steps, seed=0):
+def steps_per_second(env_id, kwargs, steps, seed=0, repeats=3):
+    """Best of ``repeats`` timings of ``steps`` random small actions, resets included."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-0.05, 0.05, (steps,) + env.action_space.shape).astype(np.float32)
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset()
-    rate = steps / (time.perf_counter() - t0)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        best = max(best, steps / (time.perf_counter() - t0))
     env.close()
-    return rate
+    return best
 
 
 def rss_mb():

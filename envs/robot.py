@@ -75,6 +75,8 @@ class Robot:
         self.max_speed = np.array([info[j][11] for j in self.joints])
         self.max_force = np.array([info[j][10] for j in self.joints])
         self.n = len(self.joints)
+        self._forces = list(self.max_force)
+        self.q = self.joint_positions()  # joint angles, kept current by every motion
 
     @property
     def dt(self) -> float:
@@ -90,6 +92,7 @@ class Robot:
     def reset_joints(self, q: np.ndarray) -> None:
         """Teleport the arm to joint angles ``q`` with zero velocity."""
         c = self.world.client_id
+        self.q = np.array(q, dtype=float)
         for j, qj in zip(self.joints, q):
             p.resetJointState(self.body, j, float(qj), 0.0, physicsClientId=c)
         p.setJointMotorControlArray(
@@ -120,7 +123,7 @@ class Robot:
 
     def at_joint_limit(self, margin: float = 1e-3) -> bool:
         """Whether a joint is within ``margin`` rad of its range's end."""
-        q = self.joint_positions()
+        q = self.q
         return bool(np.any(q <= self.lower + margin) or np.any(q >= self.upper - margin))
 
     # --- kinematics -------------------------------------------------------------------
@@ -139,11 +142,14 @@ class Robot:
         )
         return np.vstack([np.asarray(lin), np.asarray(ang)])
 
-    def joint_velocities(self, twist: Twist) -> np.ndarray:
-        """Joint rates (n,) realising the camera twist (camera frame), DLS and limits applied."""
-        twist = float_array("twist", twist, (6,))
-        q = self.joint_positions()
-        R = self.camera_pose()[:3, :3]
+    def joint_velocities(self, twist: Twist, T_wc: Pose | None = None) -> np.ndarray:
+        """Joint rates (n,) realising the camera twist (camera frame), DLS and limits applied.
+
+        ``T_wc``: the current camera pose, if the caller has it (saves a query).
+        """
+        twist = np.asarray(twist, dtype=float)
+        q = self.q
+        R = (self.camera_pose() if T_wc is None else T_wc)[:3, :3]
         V_world = np.concatenate([R @ twist[:3], R @ twist[3:]])
         J = self.jacobian(q)
         qd = J.T @ np.linalg.solve(J @ J.T + self.damping**2 * np.eye(6), V_world)
@@ -154,21 +160,25 @@ class Robot:
         lo, hi = (self.lower - q) / self.dt, (self.upper - q) / self.dt
         return np.clip(qd, lo, hi)
 
-    def apply_twist(self, twist: Twist) -> None:
-        """Execute the camera twist for one control step (``dt`` seconds)."""
-        qd = self.joint_velocities(twist)
+    def apply_twist(self, twist: Twist, T_wc: Pose | None = None) -> None:
+        """Execute the camera twist for one control step (``dt`` seconds).
+
+        ``T_wc``: the current camera pose, if the caller has it (saves a query).
+        """
+        qd = self.joint_velocities(twist, T_wc)
         if self.control == "kinematic":
-            self.reset_joints(self.joint_positions() + qd * self.dt)
+            self.reset_joints(self.q + qd * self.dt)
             return
         p.setJointMotorControlArray(
             self.body,
             self.joints,
             p.VELOCITY_CONTROL,
             targetVelocities=list(qd),
-            forces=list(self.max_force),
+            forces=self._forces,
             physicsClientId=self.world.client_id,
         )
         self.world.step(self.substeps)
+        self.q = self.joint_positions()
 
     def inverse_kinematics(
         self, T_wc: Pose, q0: np.ndarray | None = None, iters: int = 200

@@ -278,7 +278,7 @@ class ServoEnv(gym.Env):
         feats = np.concatenate(
             [
                 self._scaled(uv, visible).ravel(),
-                self._scaled(self._uv_star, np.ones(self.n_points, bool)).ravel(),
+                self._star_scaled,
                 visible.astype(float),
                 [focal],
             ]
@@ -322,6 +322,7 @@ class ServoEnv(gym.Env):
         self.robot.reset_joints(self.q_goal)
         uv_star, _ = self.camera.project(self._points_in_camera(self.T_wc_goal))
         self._uv_star = uv_star
+        self._star_scaled = self._scaled(uv_star, np.ones(self.n_points, bool)).ravel()
         self.nominal_model = self._nominal()
         rng, d = self.np_random, self.difficulty
         for _ in range(200):
@@ -349,7 +350,7 @@ class ServoEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action contains NaN or infinite values: {a}")
         a = np.clip(a, -1.0, 1.0)
-        self.robot.apply_twist(a[:6] * self.max_twist)
+        self.robot.apply_twist(a[:6] * self.max_twist, self._T_wc)
         if self.zoom:
             lens = self.camera.zoom
             self.camera = self.camera.zoomed(a[6] * lens.max_rate, self.robot.dt)

@@ -61,8 +61,12 @@ def pose_from_rotvec(rotvec: FloatArray, t: FloatArray) -> Pose:
 def invert(T: Pose) -> Pose:
     """Inverse of homogeneous transforms: (R, t)^-1 = (R^T, -R^T t)."""
     T = np.asarray(T, dtype=float)
+    out = np.zeros(T.shape)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
-    return make_pose(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def transform_points(T_ab: Pose, X_b: Points3) -> Points3:

@@ -1,15 +1,13 @@
 """Rendering: rendered points land where the camera models project them."""
 
 import numpy as np
+import pybullet as p
 import pytest
+from scipy.spatial.transform import Rotation
 
-p = pytest.importorskip("pybullet")
-
-from scipy.spatial.transform import Rotation  # noqa: E402
-
-from vsgym.cameras import PinholeCamera, UnifiedCamera  # noqa: E402
-from vsgym.envs.detect import PALETTE_RGBA, detect_blobs  # noqa: E402
-from vsgym.envs.render import (  # noqa: E402
+from vsgym.cameras import PinholeCamera, UnifiedCamera
+from vsgym.envs.detect import PALETTE_RGBA, detect_blobs
+from vsgym.envs.render import (
     CUBE_FACES,
     FisheyeRenderer,
     PinholeRenderer,
@@ -22,7 +20,7 @@ from vsgym.envs.render import (  # noqa: E402
     renderer_for,
     view_matrix,
 )
-from vsgym.geometry import pose_from_rotvec, transform_points  # noqa: E402
+from vsgym.geometry import pose_from_rotvec, transform_points
 
 FISHEYE = UnifiedCamera(722.9, 315.6, 243.0, 640, 480, 1.71)
 
