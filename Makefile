@@ -51,7 +51,7 @@ bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_envs.py
 
 # The README's figures, regenerated from the commands that produce them.
-figures: $(VENV)/.core
+figures: $(VENV)/.envs
 	$(BIN)/vsgym servo --target square --camera pinhole --seed 0 --out runs/figures/pinhole
 	$(BIN)/vsgym servo --target tahri6 --camera unified --xi 1.71 --seed 0 --out runs/figures/unified
 	cp runs/figures/pinhole/servo.png docs/servo-points-pinhole-square.png
@@ -71,6 +71,12 @@ figures: $(VENV)/.core
 	$(BIN)/vsgym study robustness --controller invariant --target malis7 \
 		--x focal:-0.8:0.8 --y depthdist:-0.05:0.05 --grid 41 --out runs/figures/robustness
 	cp runs/figures/robustness/robustness.png docs/robustness-invariant-malis7-focal-depthdist.png
+	$(BIN)/vsgym evaluate --env vsgym/FisheyeServo-v0 --controller sdelta --episodes 20 --seed 0 \
+		--env-kwargs feature_source=detected --out runs/figures/fisheye-eval \
+		--video runs/figures/fisheye-eval/episode.gif
+	cp runs/figures/fisheye-eval/evaluate.png docs/evaluate-fisheye-sdelta-detected.png
+	$(BIN)/python -c "import imageio.v3 as iio; iio.imwrite('docs/fisheye-episode-frame.png', \
+		iio.imread('runs/figures/fisheye-eval/episode.gif', index=40)[..., :3])"
 
 clean:
 	rm -rf $(VENV) .venv-bench runs build dist *.egg-info .pytest_cache .ruff_cache .hypothesis

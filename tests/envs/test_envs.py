@@ -152,3 +152,50 @@ def test_zero_twist_keeps_the_camera_still():
         obs2, *_, info2 = env.step(np.zeros(6, dtype=np.float32))
     assert info2["pose_error_m"] == pytest.approx(info["pose_error_m"], abs=2e-4)
     env.close()
+
+
+def test_evaluate_command_writes_summary_figure_and_video(tmp_path, capsys):
+    import json
+
+    from vsgym.cli import main
+
+    js, out, video = tmp_path / "e.json", tmp_path / "fig", tmp_path / "v.gif"
+    argv = [
+        "evaluate",
+        "--env",
+        "vsgym/PinholeServo-v0",
+        "--controller",
+        "sdelta",
+        "--episodes",
+        "2",
+        "--seed",
+        "0",
+        "--env-kwargs",
+        "control='kinematic'",
+        "difficulty=0.3",
+        "--json",
+        str(js),
+        "--out",
+        str(out),
+        "--video",
+        str(video),
+    ]
+    assert main(argv) == 0
+    data = json.loads(js.read_text())
+    assert data["episodes"] == 2 and data["success_rate"] == 1.0
+    assert data["env_kwargs"] == {"control": "kinematic", "difficulty": 0.3}
+    assert data["steps_to_converge"]["median"] > 10
+    assert (out / "evaluate.png").read_bytes()[:4] == b"\x89PNG"
+    assert video.read_bytes()[:3] == b"GIF"
+    assert "success 100.0 %" in capsys.readouterr().out
+
+
+def test_evaluate_rejects_unknown_env_and_controller(capsys):
+    from vsgym.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--env", "vsgym/Nope-v0"])
+    assert exc.value.code == 2 and "--env must be one of" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--env", "vsgym/PinholeServo-v0", "--controller", "lines"])
+    assert "controller must be one of" in capsys.readouterr().err
