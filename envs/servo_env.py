@@ -210,6 +210,7 @@ class ServoEnv(gym.Env):
         if err > 1e-5:
             raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
         self._renderer = None
+        self._uv_goal: np.ndarray | None = None
         self._T_wc = self.T_wc_goal
 
         n = self.target.n_points
@@ -314,15 +315,32 @@ class ServoEnv(gym.Env):
             cam.f,
         )
 
+    def _reference_image(self) -> np.ndarray:
+        """Pixels of the target at the goal, measured as the episode's features will be.
+
+        With detected features the reference comes from the same detector on the image
+        rendered at the goal, so that its small biases cancel at the goal.
+        """
+        if self.feature_source == "true":
+            return self.camera.project(self._points_in_camera(self.T_wc_goal))[0]
+        from vsgym.envs.detect import detect_blobs
+
+        self._T_wc = self.T_wc_goal
+        det = detect_blobs(self._render(), self._palette_uint8)
+        if not det.found.all():
+            raise RuntimeError(f"points {np.flatnonzero(~det.found)} not detected at the goal")
+        return det.uv
+
     # --- Gymnasium API ----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode from a random displacement of the goal pose."""
         super().reset(seed=seed)
         self.camera = self.camera0
         self.robot.reset_joints(self.q_goal)
-        uv_star, _ = self.camera.project(self._points_in_camera(self.T_wc_goal))
-        self._uv_star = uv_star
-        self._star_scaled = self._scaled(uv_star, np.ones(self.n_points, bool)).ravel()
+        if self._uv_goal is None:
+            self._uv_goal = self._reference_image()
+        self._uv_star = self._uv_goal
+        self._star_scaled = self._scaled(self._uv_star, np.ones(self.n_points, bool)).ravel()
         self.nominal_model = self._nominal()
         rng, d = self.np_random, self.difficulty
         for _ in range(200):

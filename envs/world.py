@@ -7,6 +7,9 @@ when it is first set) and moved on reset, never re-loaded.
 
 from __future__ import annotations
 
+import os
+import warnings
+
 import numpy as np
 import pybullet as p
 import pybullet_data
@@ -32,6 +35,10 @@ class World:
     """
 
     def __init__(self, *, gui: bool = False, timestep: float = 1.0 / 240.0) -> None:
+        if gui and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI would hang waiting for an X server
+            warnings.warn("no display (DISPLAY unset): the GUI is replaced by a DIRECT client")
+            gui = False
         self.client_id: int = p.connect(p.GUI if gui else p.DIRECT)
         self.timestep = timestep
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client_id)

@@ -24,16 +24,31 @@ def test_ids_are_registered_with_a_time_limit():
         assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
 
 
-def test_gymnasium_env_checker(env_id):
-    env = gym.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
+@pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
+def test_gymnasium_env_checker(env_id, obs_mode):
+    env = gym.make(env_id, obs_mode=obs_mode, render_mode="rgb_array")
+    check_env(env.unwrapped)
     env.close()
 
 
-def test_sb3_env_checker(env_id):
-    env = gym.make(env_id)
+@pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
+def test_sb3_env_checker(env_id, obs_mode):
+    env = gym.make(env_id, obs_mode=obs_mode)
     sb3_check_env(env.unwrapped, warn=True)
     env.close()
+
+
+def test_detected_features_match_the_projection():
+    """At the goal, blob centroids on the rendered image agree with the exact projection."""
+    for env_id in ("vsgym/PinholeServo-v0", "vsgym/FisheyeServo-v0"):
+        env = gym.make(env_id, feature_source="detected", obs_mode="dict")
+        obs, info = env.reset(seed=1)
+        u = env.unwrapped
+        exact, _ = u.camera.project(u._points_in_camera(u._T_wc))
+        assert info["visible_count"] == u.n_points
+        assert np.abs(info["uv"] - exact).max() < 1.5
+        assert obs["image"].shape == (u.camera.height, u.camera.width, 3)
+        env.close()
 
 
 def test_observations_in_space_and_reward_terms(env_id):
