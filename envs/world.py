@@ -37,7 +37,9 @@ class World:
     def __init__(self, *, gui: bool = False, timestep: float = 1.0 / 240.0) -> None:
         if gui and not os.environ.get("DISPLAY"):
             # PyBullet's GUI would hang waiting for an X server
-            warnings.warn("no display (DISPLAY unset): the GUI is replaced by a DIRECT client")
+            warnings.warn(
+                "no display (DISPLAY unset): the GUI is replaced by a DIRECT client", stacklevel=2
+            )
             gui = False
         self.client_id: int = p.connect(p.GUI if gui else p.DIRECT)
         self.timestep = timestep
