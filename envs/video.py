@@ -36,6 +36,9 @@ def _show_arm(u) -> None:
         body = u.world.load_urdf("robot_visual", XARM6_URDF, useFixedBase=True)
         for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
             p.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=c)
+        # the eye-in-hand camera leaves the copy out, as it does the arm
+        eye = getattr(u._renderer, "_pinhole", u._renderer)
+        eye.hide = eye.hide + (body,)
     for j, q in zip(u.robot.joints, u.robot.joint_positions()):
         p.resetJointState(body, j, float(q), 0.0, physicsClientId=c)
 
@@ -45,7 +48,7 @@ def grab_frame(env) -> np.ndarray:
     from vsgym.envs.render import PinholeRenderer
 
     u = env.unwrapped
-    view = u._last_image if u._last_image is not None else u._render()
+    view = u._last_image if u._last_image is not None else u._render()  # makes u._renderer
     if not hasattr(u, "_outside_renderer"):
         u._outside_renderer = PinholeRenderer(u.world.client_id)
     _show_arm(u)
