@@ -41,9 +41,6 @@ class Robot:
         control: "velocity" (motors + physics) or "kinematic" (joint integration).
         damping: damping factor of the least-squares inverse (in m and rad units).
         substeps: physics steps per control step in velocity mode.
-        visual: load the arm's meshes; without them the renderer skips the arm, which
-            the eye-in-hand camera does not need (TinyRenderer has no culling: the
-            meshes cost even out of view).
     """
 
     def __init__(
@@ -54,7 +51,6 @@ class Robot:
         control: ControlMode = "velocity",
         damping: float = 0.01,
         substeps: int = 8,
-        visual: bool = True,
     ) -> None:
         self.world = world
         self.control = choice("control", control, ("velocity", "kinematic"))
@@ -62,8 +58,7 @@ class Robot:
         self.damping = damping
         self.substeps = substeps
         c = world.client_id
-        flags = 0 if visual else p.URDF_IGNORE_VISUAL_SHAPES
-        self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True, flags=flags)
+        self.body = world.load_urdf("robot", XARM6_URDF, useFixedBase=True)
         info = [
             p.getJointInfo(self.body, j, physicsClientId=c)
             for j in range(p.getNumJoints(self.body, physicsClientId=c))

@@ -202,7 +202,7 @@ class ServoEnv(gym.Env):
         self.disc_radius = 0.025 * s / 0.3 if target != "malis7" else 0.006 * s / 0.3
 
         self.world = World(gui=render_mode == "human")
-        self.robot = Robot(self.world, control=control, visual=render_mode == "human")
+        self.robot = Robot(self.world, control=control)
         self.world.set_target(
             self.target, self.T_wt, disc_radius=self.disc_radius, board=self.target.coplanar
         )
@@ -237,8 +237,14 @@ class ServoEnv(gym.Env):
 
         fisheye = isinstance(self.camera0, UnifiedCamera)
         if self._renderer is None:
-            cid = self.world.client_id
-            self._renderer = FisheyeRenderer(cid, self.camera0) if fisheye else PinholeRenderer(cid)
+            # the eye-in-hand camera leaves the arm out: TinyRenderer has no culling and
+            # would pay for its meshes even out of view
+            cid, hide = self.world.client_id, (self.robot.body,)
+            self._renderer = (
+                FisheyeRenderer(cid, self.camera0, hide=hide)
+                if fisheye
+                else PinholeRenderer(cid, hide=hide)
+            )
         if fisheye:
             return self._renderer.render(self._T_wc).rgb
         return self._renderer.render(self.camera, self._T_wc).rgb

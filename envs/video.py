@@ -24,34 +24,14 @@ def _outside_pose() -> np.ndarray:
     return make_pose(np.column_stack([x, np.cross(z, x), z]), eye)
 
 
-def _show_arm(u) -> None:
-    """Pose a visual copy of the arm like the real one (the env's arm has no meshes)."""
-    import pybullet as p
-
-    from vsgym.envs.robot import XARM6_URDF
-
-    c = u.world.client_id
-    body = u.world.bodies.get("robot_visual")
-    if body is None:
-        body = u.world.load_urdf("robot_visual", XARM6_URDF, useFixedBase=True)
-        for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
-            p.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=c)
-        # the eye-in-hand camera leaves the copy out, as it does the arm
-        eye = getattr(u._renderer, "_pinhole", u._renderer)
-        eye.hide = eye.hide + (body,)
-    for j, q in zip(u.robot.joints, u.robot.joint_positions()):
-        p.resetJointState(body, j, float(q), 0.0, physicsClientId=c)
-
-
 def grab_frame(env) -> np.ndarray:
     """(H, W1 + W2, 3) uint8: the env camera's image and the outside view, side by side."""
     from vsgym.envs.render import PinholeRenderer
 
     u = env.unwrapped
-    view = u._last_image if u._last_image is not None else u._render()  # makes u._renderer
+    view = u._last_image if u._last_image is not None else u._render()
     if not hasattr(u, "_outside_renderer"):
         u._outside_renderer = PinholeRenderer(u.world.client_id)
-    _show_arm(u)
     outside = u._outside_renderer.render(OUTSIDE_CAMERA, _outside_pose()).rgb
     h = max(view.shape[0], outside.shape[0])
     pad = lambda im: np.pad(im, ((0, h - im.shape[0]), (0, 0), (0, 0)))  # noqa: E731
