@@ -15,7 +15,7 @@ import pybullet as p
 import pybullet_data
 from scipy.spatial.transform import Rotation
 
-from vsgym._types import Points3, Pose
+from vsgym._types import Pose
 from vsgym.envs.detect import PALETTE_RGBA
 from vsgym.targets import Target
 
@@ -142,10 +142,6 @@ class World:
             linkJointAxis=[[0, 0, 1]] * len(shapes),
             physicsClientId=c,
         )
-
-    def target_points_world(self, target: Target, T_wt: Pose) -> Points3:
-        """The target's points in the world frame."""
-        return target.points @ T_wt[:3, :3].T + T_wt[:3, 3]
 
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps."""
