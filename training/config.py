@@ -1,0 +1,323 @@
+"""Typed hyperparameters from ``hyperparams/<algo>.yml`` (the rl-baselines3-zoo layout).
+
+Each file maps env ids to hyperparameters, with a ``default:`` entry that applies to every
+env; an env's entry overrides the default key by key. Files are read with
+``yaml.safe_load`` and every value is checked against its field: unknown keys raise
+``ValueError`` naming them, and nothing is ever ``eval``-ed. Learning-rate and clip-range
+schedules are written ``lin_<initial>``; activation functions by name (``ACTIVATIONS``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = [
+    "ALGOS",
+    "ACTIVATIONS",
+    "PolicyConfig",
+    "PPOConfig",
+    "SACConfig",
+    "LinearSchedule",
+    "load_hyperparams",
+    "make_config",
+    "hyperparams_file",
+    "config_to_dict",
+    "model_kwargs",
+]
+
+Algo = Literal["ppo", "sac"]
+ALGOS: tuple[str, ...] = ("ppo", "sac")
+ACTIVATIONS: tuple[str, ...] = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
+_LIN = re.compile(r"^lin_([0-9.eE+-]+)$")
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """A learning rate (or clip range) decreasing linearly from ``initial`` to 0.
+
+    SB3 calls it with the remaining progress, 1 at the start of training and 0 at the end.
+    """
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        """The rate at ``progress_remaining`` (1 at the start, 0 at the end)."""
+        return progress_remaining * self.initial
+
+
+def _kind(kind: str, default: Any = None, factory: Any = None):
+    if factory is not None:
+        return field(default_factory=factory, metadata={"kind": kind})
+    return field(default=default, metadata={"kind": kind})
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """``policy_kwargs``: network sizes, activation by name, initial log std.
+
+    Attributes:
+        net_arch: hidden layer sizes shared by actor and critic, or a mapping of
+            ``pi``/``vf`` (PPO) or ``pi``/``qf`` (SAC) to sizes.
+        activation_fn: a name of ``ACTIVATIONS``.
+        log_std_init: initial log standard deviation of the Gaussian policy.
+        ortho_init: orthogonal initialisation (PPO only).
+        n_critics: number of Q networks (SAC only).
+    """
+
+    net_arch: Any = _kind("net_arch")
+    activation_fn: str | None = _kind("activation", None)
+    log_std_init: float | None = _kind("float?", None)
+    ortho_init: bool | None = _kind("bool?", None)
+    n_critics: int | None = _kind("int?", None)
+
+    def to_sb3(self) -> dict[str, Any]:
+        """The ``policy_kwargs`` of an SB3 model (torch activation classes)."""
+        from torch import nn
+
+        classes = {
+            "tanh": nn.Tanh,
+            "relu": nn.ReLU,
+            "elu": nn.ELU,
+            "leaky_relu": nn.LeakyReLU,
+            "gelu": nn.GELU,
+            "silu": nn.SiLU,
+        }
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue
+            if f.name == "activation_fn":
+                value = classes[value]
+            elif f.name == "net_arch":
+                value = (
+                    {k: list(v) for k, v in value.items()}
+                    if isinstance(value, Mapping)
+                    else list(value)
+                )
+            out[f.name] = value
+        return out
+
+
+@dataclass(frozen=True)
+class _Common:
+    n_timesteps: int = _kind("int+", 100_000)
+    n_envs: int = _kind("int+", 1)
+    policy: str = _kind("policy", "MlpPolicy")
+    env_kwargs: dict[str, Any] = _kind("mapping", factory=dict)
+    learning_rate: float | str = _kind("schedule", 3e-4)
+    batch_size: int = _kind("int+", 64)
+    gamma: float = _kind("float", 0.99)
+    use_sde: bool = _kind("bool", False)
+    sde_sample_freq: int = _kind("int", -1)
+    policy_kwargs: PolicyConfig = _kind("policy_kwargs", factory=PolicyConfig)
+
+
+@dataclass(frozen=True)
+class PPOConfig(_Common):
+    """PPO hyperparameters (the names of ``stable_baselines3.PPO``'s arguments)."""
+
+    n_steps: int = _kind("int+", 2048)
+    n_epochs: int = _kind("int+", 10)
+    gae_lambda: float = _kind("float", 0.95)
+    clip_range: float | str = _kind("schedule", 0.2)
+    normalize_advantage: bool = _kind("bool", True)
+    ent_coef: float = _kind("float", 0.0)
+    vf_coef: float = _kind("float", 0.5)
+    max_grad_norm: float = _kind("float", 0.5)
+    target_kl: float | None = _kind("float?", None)
+
+
+@dataclass(frozen=True)
+class SACConfig(_Common):
+    """SAC hyperparameters (the names of ``stable_baselines3.SAC``'s arguments)."""
+
+    batch_size: int = _kind("int+", 256)
+    buffer_size: int = _kind("int+", 100_000)
+    learning_starts: int = _kind("int", 100)
+    tau: float = _kind("float", 0.005)
+    train_freq: int = _kind("int+", 1)
+    gradient_steps: int = _kind("int", 1)
+    ent_coef: float | str = _kind("auto", "auto")
+    target_update_interval: int = _kind("int+", 1)
+    target_entropy: float | str = _kind("auto", "auto")
+    use_sde_at_warmup: bool = _kind("bool", False)
+
+
+_CONFIGS = {"ppo": PPOConfig, "sac": SACConfig}
+_NOT_MODEL_ARGS = ("n_timesteps", "n_envs", "policy", "env_kwargs", "policy_kwargs")
+
+
+def _bad(where: str, key: str, value: Any, allowed: str) -> ValueError:
+    return ValueError(f"{where}: {key} must be {allowed}, got {value!r}")
+
+
+def _check(where: str, key: str, kind: str, value: Any, algo: str) -> Any:
+    """Validate one value of a config against its kind; return the stored form."""
+    is_int = isinstance(value, int) and not isinstance(value, bool)
+    is_num = is_int or isinstance(value, float)
+    if kind.endswith("?"):
+        if value is None:
+            return None
+        kind = kind[:-1]
+    if kind in ("int", "int+"):
+        if not is_int or (kind == "int+" and value <= 0):
+            raise _bad(where, key, value, "a positive integer" if kind == "int+" else "an integer")
+        return value
+    if kind == "float":
+        if not is_num:
+            raise _bad(where, key, value, "a number")
+        return float(value)
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise _bad(where, key, value, "true or false")
+        return value
+    if kind == "schedule":
+        if is_num and value > 0:
+            return float(value)
+        if isinstance(value, str) and _LIN.match(value):
+            float(_LIN.match(value).group(1))
+            return value
+        raise _bad(where, key, value, "a positive number or 'lin_<initial>'")
+    if kind == "auto":
+        if is_num or (isinstance(value, str) and re.match(r"^auto(_[0-9.eE+-]+)?$", value)):
+            return float(value) if is_num else value
+        raise _bad(where, key, value, "a number, 'auto' or 'auto_<initial>'")
+    if kind == "policy":
+        if value not in ("MlpPolicy", "MultiInputPolicy", "CnnPolicy"):
+            raise _bad(where, key, value, "MlpPolicy, MultiInputPolicy or CnnPolicy")
+        return value
+    if kind == "mapping":
+        if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+            raise _bad(where, key, value, "a mapping of names to values")
+        return dict(value)
+    if kind == "activation":
+        if value not in ACTIVATIONS:
+            raise _bad(where, key, value, f"one of {', '.join(ACTIVATIONS)}")
+        return value
+    if kind == "net_arch":
+        return _check_net_arch(where, value, algo)
+    if kind == "policy_kwargs":
+        return _build(PolicyConfig, value, f"{where}: policy_kwargs", algo)
+    raise AssertionError(kind)  # pragma: no cover
+
+
+def _check_net_arch(where: str, value: Any, algo: str) -> Any:
+    def sizes(v: Any) -> tuple[int, ...]:
+        if not isinstance(v, (list, tuple)) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in v
+        ):
+            raise _bad(where, "net_arch", value, "a list of positive layer sizes")
+        return tuple(v)
+
+    if value is None:
+        return None
+    if isinstance(value, Mapping):
+        allowed = {"pi", "vf"} if algo == "ppo" else {"pi", "qf"}
+        unknown = sorted(set(value) - allowed)
+        if unknown:
+            raise ValueError(
+                f"{where}: net_arch keys {unknown} unknown for {algo}; allowed {sorted(allowed)}"
+            )
+        return {k: sizes(v) for k, v in value.items()}
+    return sizes(value)
+
+
+def _build(cls: type, values: Any, where: str, algo: str) -> Any:
+    if isinstance(values, cls):
+        return values
+    if not isinstance(values, Mapping):
+        raise ValueError(f"{where} must be a mapping of hyperparameters, got {values!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    if cls is PolicyConfig:  # the algorithm-specific policy arguments
+        fields.pop("n_critics" if algo == "ppo" else "ortho_init")
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"{where}: unknown hyperparameters {', '.join(map(str, unknown))} for {algo}; "
+            f"allowed: {', '.join(sorted(fields))}"
+        )
+    kwargs = {k: _check(where, k, fields[k].metadata["kind"], v, algo) for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def make_config(algo: str, values: Mapping[str, Any], where: str = "hyperparameters"):
+    """Build the typed config of ``algo`` from a mapping (one entry of a yml file).
+
+    Raises:
+        ValueError: an unknown algorithm, an unknown key or a value of the wrong type.
+    """
+    if algo not in _CONFIGS:
+        raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    return _build(_CONFIGS[algo], values, where, algo)
+
+
+def hyperparams_file(algo: str) -> Path:
+    """The packaged ``hyperparams/<algo>.yml``."""
+    if algo not in _CONFIGS:
+        raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    return Path(str(resources.files("vsgym.training") / "hyperparams" / f"{algo}.yml"))
+
+
+def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
+    """The merged config of ``env_id``: the file's ``default:`` entry, then the env's.
+
+    Args:
+        algo: "ppo" or "sac".
+        env_id: a registered env id; an id without an entry gets the default.
+        path: a yml file in the same layout (default: the packaged ``<algo>.yml``).
+
+    Raises:
+        ValueError: a file that is not a mapping of entries, an unknown key or a bad value.
+    """
+    import yaml
+
+    path = Path(path) if path is not None else hyperparams_file(algo)
+    if not path.is_file():
+        raise ValueError(f"hyperparameter file {str(path)!r} does not exist")
+    with open(path, encoding="utf-8") as fh:
+        data = yaml.safe_load(fh) or {}
+    if not isinstance(data, Mapping) or not all(isinstance(v, Mapping) for v in data.values()):
+        raise ValueError(f"{path}: expected a mapping of env ids (and 'default') to mappings")
+    merged = dict(data.get("default", {}))
+    merged.update(data.get(env_id, {}))
+    return make_config(algo, merged, where=f"{path.name} [{env_id}]")
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """Plain YAML-safe dict of a config (tuples as lists, unset policy arguments left out)."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, Mapping):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        return v
+
+    out = {}
+    for f in dataclasses.fields(config):
+        v = getattr(config, f.name)
+        if isinstance(v, PolicyConfig):
+            v = {k: x for k, x in dataclasses.asdict(v).items() if x is not None}
+        out[f.name] = plain(v)
+    return out
+
+
+def model_kwargs(config: Any) -> dict[str, Any]:
+    """Keyword arguments of the SB3 model constructor (schedules and classes resolved)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        if f.name in _NOT_MODEL_ARGS:
+            continue
+        v = getattr(config, f.name)
+        if f.metadata.get("kind") == "schedule" and isinstance(v, str):
+            v = LinearSchedule(float(_LIN.match(v).group(1)))
+        out[f.name] = v
+    out["policy_kwargs"] = config.policy_kwargs.to_sb3()
+    return out

@@ -1,0 +1,30 @@
+# SAC hyperparameters keyed by env id (rl-baselines3-zoo layout); `default:` applies to
+# every env, an env's entry overrides it key by key. Plain YAML only: no Python strings.
+default:
+  n_timesteps: 100000
+  n_envs: 1
+  policy: MlpPolicy
+  learning_rate: 3.0e-4
+  buffer_size: 100000
+  learning_starts: 1000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [256, 256]
+    activation_fn: relu
+
+vsgym/PinholeServo-v0:
+  env_kwargs:
+    control: kinematic
+
+vsgym/ZoomServo-v0:
+  env_kwargs:
+    control: kinematic
+
+vsgym/FisheyeServo-v0:
+  env_kwargs:
+    control: kinematic
