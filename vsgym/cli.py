@@ -18,7 +18,11 @@ from vsgym import __version__
 
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
-COMMANDS: tuple[str, ...] = ("vsgym.commands.servo", "vsgym.commands.evaluate")
+COMMANDS: tuple[str, ...] = (
+    "vsgym.commands.servo",
+    "vsgym.commands.evaluate",
+    "vsgym.commands.train",
+)
 STUDIES: tuple[str, ...] = ("vsgym.commands.convergence", "vsgym.commands.robustness")
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)
 

@@ -1,0 +1,480 @@
+"""Train an SB3 agent on a vsgym env: run folders, checkpoints, evaluation, resume.
+
+A run lives in ``<log_folder>/<algo>/<env-name>_<n>/`` (``env-name``: the id with ``/``
+replaced by ``-``, ``n`` one more than the last run of that env and algo)::
+
+    config.yml          the merged hyperparameters the run uses (also on resume)
+    args.yml            the parsed arguments (args-resume-<k>.yml for the k-th resume)
+    command.txt         the command lines, one per invocation
+    tensorboard/<ALGO>_1/   TensorBoard events; a resumed run keeps writing here
+    monitor/<rank>.monitor.csv   training episodes (appended on resume)
+    checkpoints/model_<steps>_steps.zip (+ model_replay_buffer_<steps>_steps.pkl, SAC)
+    evaluations.json    every evaluation on the held-out seeds
+    best_model.zip      the model of the best mean evaluation reward
+    model.zip           the final model
+
+Every file is written atomically (temporary file and rename), so a run killed at any time
+leaves complete files behind; ``resume`` continues from the last checkpoint with the
+same TensorBoard log and step counter.
+
+Seeds: training env ``k`` is seeded ``seed + k`` (``+ n_envs`` for each resume, so a
+resumed run does not replay its first episodes); the evaluation env is reseeded with
+``EVAL_SEED`` (held out, never a training seed) before every evaluation, so every
+evaluation runs the same episodes and the best model is chosen on equal terms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import shlex
+import sys
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vsgym.io import _atomic, write_json
+from vsgym.training.config import ALGOS, config_to_dict, load_hyperparams, make_config, model_kwargs
+
+__all__ = [
+    "EVAL_SEED",
+    "TrainResult",
+    "train",
+    "make_env",
+    "run_dir_name",
+    "latest_run_dir",
+    "latest_checkpoint",
+]
+
+EVAL_SEED = 10_000
+"""The evaluation env's seed; training seeds must stay below it."""
+
+_CKPT = re.compile(r"^model_(\d+)_steps\.zip$")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a training run produced.
+
+    Attributes:
+        run_dir: the run folder.
+        model: the trained SB3 model.
+        num_timesteps: environment steps done in total (over every resume).
+        resumed_from: the checkpoint a resumed run started from, else None.
+    """
+
+    run_dir: Path
+    model: Any
+    num_timesteps: int
+    resumed_from: Path | None = None
+
+
+def make_env(env_id: str, **kwargs: Any):
+    """``gym.make`` after registering the vsgym ids (importable in subprocess workers)."""
+    import gymnasium as gym
+
+    import vsgym.envs  # noqa: F401  (registers the ids)
+
+    return gym.make(env_id, **kwargs)
+
+
+def _algo_class(algo: str):
+    import stable_baselines3 as sb3
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    return {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
+
+
+def run_dir_name(env_id: str) -> str:
+    """The folder name of an env id (``vsgym/PinholeServo-v0`` -> ``vsgym-PinholeServo-v0``)."""
+    return env_id.replace("/", "-").replace(":", "-")
+
+
+def _runs(log_folder: Path, algo: str, env_id: str) -> list[tuple[int, Path]]:
+    base = Path(log_folder) / algo
+    pattern = re.compile(rf"^{re.escape(run_dir_name(env_id))}_(\d+)$")
+    found = []
+    if base.is_dir():
+        for p in base.iterdir():
+            m = pattern.match(p.name)
+            if m and p.is_dir():
+                found.append((int(m.group(1)), p))
+    return sorted(found)
+
+
+def latest_run_dir(log_folder: str | os.PathLike, algo: str, env_id: str) -> Path | None:
+    """The run folder of ``env_id`` and ``algo`` with the highest number, else None."""
+    runs = _runs(Path(log_folder), algo, env_id)
+    return runs[-1][1] if runs else None
+
+
+def latest_checkpoint(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
+    """(steps, path) of the most advanced model checkpoint of a run, else None."""
+    folder = Path(run_dir) / "checkpoints"
+    found = []
+    if folder.is_dir():
+        for p in folder.iterdir():
+            m = _CKPT.match(p.name)
+            if m:
+                found.append((int(m.group(1)), p))
+    return max(found) if found else None
+
+
+def _write_yaml(path: Path, data: Mapping[str, Any]) -> Path:
+    import yaml
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(dict(data), fh, sort_keys=False)
+
+    return _atomic(path, write)
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    import yaml
+
+    with open(path, encoding="utf-8") as fh:
+        return yaml.safe_load(fh) or {}
+
+
+def _append_command(run_dir: Path, command: str) -> None:
+    path = run_dir / "command.txt"
+    old = path.read_text(encoding="utf-8") if path.exists() else ""
+
+    def write(tmp: str) -> None:
+        Path(tmp).write_text(old + command + "\n", encoding="utf-8")
+
+    _atomic(path, write)
+
+
+def _save_checkpoint(model: Any, folder: Path) -> Path:
+    """Save the replay buffer (off-policy) first, then the model, each atomically.
+
+    A model checkpoint that exists therefore always has its replay buffer beside it.
+    """
+    steps = model.num_timesteps
+    if getattr(model, "replay_buffer", None) is not None:
+        _atomic(
+            folder / f"model_replay_buffer_{steps}_steps.pkl",
+            lambda tmp: model.save_replay_buffer(tmp),
+        )
+    return _atomic(folder / f"model_{steps}_steps.zip", lambda tmp: model.save(tmp))
+
+
+def _callbacks(
+    run_dir: Path,
+    eval_env: Any,
+    save_freq: int,
+    eval_freq: int,
+    eval_episodes: int,
+    n_envs: int,
+    evaluations: dict[str, Any],
+):
+    """The checkpoint and evaluation callbacks (SB3 classes, atomic writes)."""
+    import numpy as np
+    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    class AtomicCheckpoint(CheckpointCallback):
+        """CheckpointCallback whose files are written atomically, buffer first."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                _save_checkpoint(self.model, Path(self.save_path))
+            return True
+
+    class HeldOutEval(EvalCallback):
+        """EvalCallback on fixed held-out seeds, success rate from ``end_reason``."""
+
+        def _log_success_callback(self, locals_: dict, globals_: dict) -> None:
+            if locals_["done"]:
+                success = locals_["info"].get("end_reason") == "success"
+                self._is_success_buffer.append(success)
+
+        def _on_step(self) -> bool:
+            if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
+                return True
+            self.eval_env.seed(EVAL_SEED)  # the same held-out episodes every time
+            self._is_success_buffer = []
+            rewards, lengths = evaluate_policy(
+                self.model,
+                self.eval_env,
+                n_eval_episodes=self.n_eval_episodes,
+                deterministic=self.deterministic,
+                return_episode_rewards=True,
+                warn=self.warn,
+                callback=self._log_success_callback,
+            )
+            success = self._is_success_buffer
+            record = {
+                "timesteps": int(self.num_timesteps),
+                "mean_reward": float(np.mean(rewards)),
+                "std_reward": float(np.std(rewards)),
+                "mean_ep_length": float(np.mean(lengths)),
+                "success_rate": float(np.mean(success)) if success else 0.0,
+                "episode_rewards": [float(r) for r in rewards],
+                "episode_lengths": [int(n) for n in lengths],
+            }
+            self.last_mean_reward = record["mean_reward"]
+            for key in ("mean_reward", "mean_ep_length", "success_rate"):
+                self.logger.record(f"eval/{key}", record[key])
+            self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+            self.logger.dump(self.num_timesteps)
+            evaluations["evaluations"].append(record)
+            if record["mean_reward"] > self.best_mean_reward:
+                self.best_mean_reward = record["mean_reward"]
+                _atomic(run_dir / "best_model.zip", lambda tmp: self.model.save(tmp))
+                evaluations["best"] = record
+            write_json(run_dir / "evaluations.json", evaluations)
+            return True
+
+    checkpoint = AtomicCheckpoint(
+        save_freq=max(save_freq // n_envs, 1), save_path=str(run_dir / "checkpoints")
+    )
+    evaluation = HeldOutEval(
+        eval_env,
+        n_eval_episodes=eval_episodes,
+        eval_freq=max(eval_freq // n_envs, 1),
+        log_path=None,
+        best_model_save_path=None,
+        deterministic=True,
+        verbose=0,
+    )
+    best = evaluations.get("best")
+    if best is not None:  # a resumed run keeps its best model unless it beats it
+        evaluation.best_mean_reward = best["mean_reward"]
+    return checkpoint, evaluation
+
+
+def train(
+    env_id: str,
+    algo: str,
+    *,
+    timesteps: int | None = None,
+    seed: int | None = None,
+    n_envs: int | None = None,
+    log_folder: str | os.PathLike = "logs",
+    hyperparams: str | os.PathLike | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    eval_freq: int = 10_000,
+    eval_episodes: int = 10,
+    save_freq: int = 10_000,
+    resume: bool | str | os.PathLike = False,
+    progress_bar: bool = False,
+    verbose: int = 0,
+    args: Mapping[str, Any] | None = None,
+    command: str | None = None,
+    callbacks: Sequence[Any] = (),
+) -> TrainResult:
+    """Train (or resume) an SB3 agent on a vsgym env.
+
+    Args:
+        env_id: a registered env id (``vsgym.envs.ENV_IDS``).
+        algo: "ppo" or "sac".
+        timesteps: the run's total budget in env steps (default: ``n_timesteps`` of the
+            config); a resumed run trains until its step counter reaches it.
+        seed: seed of the training envs (env k gets ``seed + k``) and of the model
+            (default 0; a resumed run keeps its own).
+        n_envs: parallel training envs (SubprocVecEnv when > 1; default: the config's).
+        log_folder: the root of the run folders.
+        hyperparams: a yml file in the ``hyperparams/<algo>.yml`` layout instead of the
+            packaged one.
+        env_kwargs: env arguments on top of the config's ``env_kwargs``.
+        eval_freq: env steps between evaluations on the held-out seeds.
+        eval_episodes: episodes per evaluation.
+        save_freq: env steps between checkpoints.
+        resume: True to continue the latest run of this env and algo, or a run folder;
+            the run keeps its config; ``timesteps``, when given, is its new total budget.
+        progress_bar: show SB3's progress bar (tqdm and rich).
+        verbose: SB3 verbosity.
+        args: the parsed arguments to save as ``args.yml`` (default: this call's).
+        command: the command line to append to ``command.txt`` (default: ``sys.argv``).
+        callbacks: more SB3 callbacks.
+
+    Returns:
+        The run folder, the model and its step counter.
+
+    Raises:
+        ValueError: an unknown env id or algorithm, a non-positive budget, frequency or
+            count, a seed that would reach the evaluation seeds, a resume without a run or
+            checkpoint, or resume arguments that contradict the run's config.
+    """
+    from vsgym.envs import ENV_IDS
+
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env must be one of {', '.join(ENV_IDS)}; got {env_id!r}")
+    cls = _algo_class(algo)
+    for name, value in (
+        ("timesteps", timesteps),
+        ("n_envs", n_envs),
+        ("eval_freq", eval_freq),
+        ("eval_episodes", eval_episodes),
+        ("save_freq", save_freq),
+    ):
+        if value is not None and (
+            not isinstance(value, int) or isinstance(value, bool) or value <= 0
+        ):
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    log_folder = Path(log_folder)
+    if args is None:
+        args = {
+            "env": env_id,
+            "algo": algo,
+            "timesteps": timesteps,
+            "seed": seed,
+            "n_envs": n_envs,
+            "log_folder": str(log_folder),
+            "hyperparams": None if hyperparams is None else str(hyperparams),
+            "env_kwargs": dict(env_kwargs or {}),
+            "eval_freq": eval_freq,
+            "eval_episodes": eval_episodes,
+            "save_freq": save_freq,
+            "resume": resume if isinstance(resume, bool) else str(resume),
+        }
+    command = command if command is not None else shlex.join(sys.argv)
+
+    if resume:
+        run_dir = latest_run_dir(log_folder, algo, env_id) if resume is True else Path(resume)
+        if run_dir is None or not (run_dir / "config.yml").is_file():
+            raise ValueError(
+                f"no run of {algo} on {env_id} under {str(log_folder)!r} to resume"
+                if run_dir is None
+                else f"{str(run_dir)!r} is not a run folder (no config.yml)"
+            )
+        ckpt = latest_checkpoint(run_dir)
+        if ckpt is None:
+            raise ValueError(f"run {str(run_dir)!r} has no checkpoint yet: start a new run")
+        saved = _read_yaml(run_dir / "config.yml")
+        saved_args = _read_yaml(run_dir / "args.yml")
+        clashes = [
+            f"{name}={value!r} (the run has {saved_value!r})"
+            for name, value, saved_value in (
+                ("n_envs", n_envs, saved["n_envs"]),
+                ("seed", seed, saved_args.get("seed", seed)),
+                ("hyperparams", None if hyperparams is None else str(hyperparams), None),
+            )
+            if value is not None and value != saved_value
+        ]
+        for key, value in (env_kwargs or {}).items():
+            if saved["env_kwargs"].get(key, value) != value or key not in saved["env_kwargs"]:
+                clashes.append(f"env_kwargs {key}={value!r} (the run has {saved['env_kwargs']})")
+        if clashes:
+            raise ValueError(
+                f"a resumed run keeps its config; these arguments differ: {'; '.join(clashes)}"
+            )
+        if seed is None:
+            seed = int(saved_args.get("seed") or 0)
+        if timesteps is not None:
+            saved["n_timesteps"] = timesteps
+        config = make_config(algo, saved, where=str(run_dir / "config.yml"))
+        n_resume = 1 + sum(1 for _ in run_dir.glob("args-resume-*.yml"))
+    else:
+        seed = 0 if seed is None else seed
+        config = load_hyperparams(algo, env_id, hyperparams)
+        overrides: dict[str, Any] = {}
+        if timesteps is not None:
+            overrides["n_timesteps"] = timesteps
+        if n_envs is not None:
+            overrides["n_envs"] = n_envs
+        if env_kwargs:
+            overrides["env_kwargs"] = {**config.env_kwargs, **env_kwargs}
+        config = dataclasses.replace(config, **overrides)
+        runs = _runs(log_folder, algo, env_id)
+        number = runs[-1][0] + 1 if runs else 1
+        run_dir = log_folder / algo / f"{run_dir_name(env_id)}_{number}"
+        n_resume = 0
+        ckpt = None
+
+    train_seed = seed + n_resume * config.n_envs
+    if train_seed + config.n_envs > EVAL_SEED:
+        raise ValueError(
+            f"seed {seed} with {config.n_envs} envs reaches the held-out evaluation seeds "
+            f"(>= {EVAL_SEED}); use a smaller seed"
+        )
+    # check the env arguments first: a bad one fails here, with its name, before any file
+    make_env(env_id, **config.env_kwargs).close()
+    if resume:
+        _write_yaml(run_dir / f"args-resume-{n_resume}.yml", args)
+    else:
+        run_dir.mkdir(parents=True, exist_ok=False)
+        _write_yaml(run_dir / "args.yml", args)
+    _write_yaml(run_dir / "config.yml", config_to_dict(config))
+    _append_command(run_dir, command)
+
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    venv = make_vec_env(
+        make_env,
+        n_envs=config.n_envs,
+        seed=train_seed,
+        env_kwargs={"env_id": env_id, **config.env_kwargs},
+        monitor_dir=str(run_dir / "monitor"),
+        monitor_kwargs={"override_existing": not resume},
+        vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
+    )
+    eval_env = make_vec_env(make_env, n_envs=1, env_kwargs={"env_id": env_id, **config.env_kwargs})
+    tb_folder = str(run_dir / "tensorboard")
+    evaluations: dict[str, Any] = {"eval_seed": EVAL_SEED, "best": None, "evaluations": []}
+    if resume and (run_dir / "evaluations.json").is_file():
+        import json
+
+        evaluations = json.loads((run_dir / "evaluations.json").read_text(encoding="utf-8"))
+    try:
+        if ckpt is not None:
+            model = cls.load(
+                ckpt[1], env=venv, tensorboard_log=tb_folder, device="cpu", verbose=verbose
+            )
+            if getattr(model, "replay_buffer", None) is not None:
+                buffer = ckpt[1].with_name(f"model_replay_buffer_{ckpt[0]}_steps.pkl")
+                if buffer.is_file():
+                    model.load_replay_buffer(buffer)
+                else:
+                    warnings.warn(
+                        f"{buffer} is missing: the resumed {algo} starts with an empty "
+                        "replay buffer",
+                        stacklevel=2,
+                    )
+        else:
+            model = cls(
+                config.policy,
+                venv,
+                seed=seed,
+                tensorboard_log=tb_folder,
+                device="cpu",
+                verbose=verbose,
+                **model_kwargs(config),
+            )
+        remaining = config.n_timesteps - model.num_timesteps
+        if remaining <= 0:
+            print(
+                f"{run_dir}: already at {model.num_timesteps} of {config.n_timesteps} "
+                "steps; nothing to train"
+            )
+        else:
+            checkpoint, evaluation = _callbacks(
+                run_dir, eval_env, save_freq, eval_freq, eval_episodes, config.n_envs, evaluations
+            )
+            try:
+                model.learn(
+                    remaining,
+                    callback=[checkpoint, evaluation, *callbacks],
+                    tb_log_name=cls.__name__,
+                    reset_num_timesteps=ckpt is None,
+                    progress_bar=progress_bar,
+                )
+            except KeyboardInterrupt:
+                _save_checkpoint(model, run_dir / "checkpoints")
+                raise
+            _save_checkpoint(model, run_dir / "checkpoints")
+        _atomic(run_dir / "model.zip", lambda tmp: model.save(tmp))
+    finally:
+        venv.close()
+        eval_env.close()
+    return TrainResult(run_dir, model, int(model.num_timesteps), None if ckpt is None else ckpt[1])

@@ -1,0 +1,91 @@
+"""``vsgym train``: train an SB3 agent (PPO, SAC) on a vsgym env, or resume a run."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from vsgym.commands.evaluate import _kv
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``train`` sub-command."""
+    p = sub.add_parser(
+        "train",
+        help="train an SB3 agent (ppo, sac) on a servo env; checkpoints, TensorBoard, resume",
+        description="Train a stable-baselines3 agent on a vsgym env with the hyperparameters "
+        "of training/hyperparams/<algo>.yml (keyed by env id, with a default entry). Each run "
+        "gets <log-folder>/<algo>/<env-name>_<n>/ with config.yml, args.yml, command.txt, "
+        "TensorBoard logs, checkpoints, evaluations on held-out seeds, best_model.zip and "
+        "model.zip. --resume continues the latest run from its last checkpoint. Needs the "
+        "[train] extra.",
+    )
+    p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
+    p.add_argument("--algo", required=True, help="ppo or sac")
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="total env steps (default: the config's)"
+    )
+    p.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: config)")
+    p.add_argument("--log-folder", type=Path, default=Path("logs"))
+    p.add_argument(
+        "--hyperparams", type=Path, default=None, help="a yml file instead of the packaged one"
+    )
+    p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
+    p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument("--save-freq", type=int, default=10_000, help="env steps between checkpoints")
+    p.add_argument(
+        "--resume",
+        nargs="?",
+        const=True,
+        default=False,
+        metavar="RUN_DIR",
+        help="continue the latest run of this env and algo (or RUN_DIR) from its last "
+        "checkpoint; --timesteps is then the new total budget",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train, print where the run is."""
+    from vsgym.training.train import train
+
+    saved = {
+        k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "func"
+    }
+    saved["env_kwargs"] = dict(args.env_kwargs)
+    try:
+        result = train(
+            args.env,
+            args.algo,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            n_envs=args.n_envs,
+            log_folder=args.log_folder,
+            hyperparams=args.hyperparams,
+            env_kwargs=dict(args.env_kwargs),
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            save_freq=args.save_freq,
+            resume=args.resume,
+            progress_bar=not args.no_progress,
+            args=saved,
+            command=shlex.join(["vsgym", *sys.argv[1:]]),
+        )
+    except KeyboardInterrupt:
+        print(
+            f"\ninterrupted: a checkpoint was saved; continue with: vsgym train --env "
+            f"{args.env} --algo {args.algo} --log-folder {args.log_folder} --resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"{args.algo} on {args.env}: {result.num_timesteps} steps"
+        + (f" (resumed from {result.resumed_from})" if result.resumed_from else "")
+        + f"\n  run folder: {result.run_dir}\n  model: {result.run_dir / 'model.zip'}"
+    )
+    return 0
