@@ -50,6 +50,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def command_line(args: argparse.Namespace) -> str:
+    """The ``vsgym train`` command line that repeats ``args`` (every option spelled out)."""
+    words = ["vsgym", "train", "--env", args.env, "--algo", args.algo]
+    for name in ("timesteps", "seed", "n_envs", "log_folder", "hyperparams"):
+        value = getattr(args, name)
+        if value is not None:
+            words += [f"--{name.replace('_', '-')}", str(value)]
+    if args.env_kwargs:
+        words.append("--env-kwargs")
+        for key, value in args.env_kwargs:  # plain words where they parse back the same
+            plain = f"{key}={value}"
+            words.append(plain if _kv(plain) == (key, value) else f"{key}={value!r}")
+    for name in ("eval_freq", "eval_episodes", "save_freq"):
+        words += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
+    if args.resume is not False:
+        words += ["--resume"] + ([] if args.resume is True else [str(args.resume)])
+    if args.no_progress:
+        words.append("--no-progress")
+    return shlex.join(words)
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, print where the run is."""
     from vsgym.training.train import train
@@ -74,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress_bar=not args.no_progress,
             args=saved,
-            command=shlex.join(["vsgym", *sys.argv[1:]]),
+            command=command_line(args),
         )
     except KeyboardInterrupt:
         print(

@@ -1,0 +1,275 @@
+"""The training toolkit: tiny budgets (SB3 test_run style) and one real learning check."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+
+from vsgym.cli import main
+from vsgym.training.config import (
+    ALGOS,
+    LinearSchedule,
+    PPOConfig,
+    load_hyperparams,
+    make_config,
+    model_kwargs,
+)
+from vsgym.training.train import EVAL_SEED, latest_checkpoint, make_env, train
+
+ENV = "vsgym/PinholeServo-v0"
+CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 40}
+TINY_PPO = """
+default:
+  n_steps: 64
+  batch_size: 32
+  n_epochs: 1
+  policy_kwargs: {net_arch: [16, 16]}
+"""
+TINY_SAC = """
+default:
+  buffer_size: 1000
+  learning_starts: 16
+  batch_size: 16
+  policy_kwargs: {net_arch: [16, 16]}
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    def write(text, name="hp.yml"):
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return write
+
+
+def tiny_train(tmp_path, hp, algo="ppo", **kwargs):
+    opts = dict(
+        timesteps=128,
+        log_folder=tmp_path / "logs",
+        hyperparams=hp,
+        env_kwargs=CHEAP,
+        eval_freq=64,
+        eval_episodes=2,
+        save_freq=64,
+    )
+    opts.update(kwargs)
+    return train(ENV, algo, **opts)
+
+
+def event_files(run_dir):
+    return sorted(p for p in (run_dir / "tensorboard").rglob("events.out.tfevents.*"))
+
+
+# -- hyperparameters ------------------------------------------------------------------------
+
+
+def test_packaged_hyperparams_load_for_every_env_and_algo():
+    from vsgym.envs import ENV_IDS
+
+    for algo in ALGOS:
+        for env_id in ENV_IDS:
+            config = load_hyperparams(algo, env_id)
+            assert config.n_timesteps > 0 and config.policy == "MlpPolicy"
+            assert "policy_kwargs" in model_kwargs(config)
+
+
+def test_env_entry_overrides_default(tiny):
+    hp = tiny(f"default:\n  gamma: 0.9\n  n_steps: 64\n{ENV}:\n  n_steps: 128\n")
+    config = load_hyperparams("ppo", ENV, hp)
+    assert isinstance(config, PPOConfig)
+    assert (config.n_steps, config.gamma) == (128, 0.9)
+    other = load_hyperparams("ppo", "vsgym/ZoomServo-v0", hp)
+    assert (other.n_steps, other.gamma) == (64, 0.9)
+
+
+def test_unknown_and_badly_typed_keys_raise(tiny):
+    with pytest.raises(ValueError, match="n_stepz"):
+        load_hyperparams("ppo", ENV, tiny(f"default:\n  gamma: 0.9\n{ENV}:\n  n_stepz: 8\n"))
+    with pytest.raises(ValueError, match="buffer_size"):  # a SAC key in a PPO config
+        make_config("ppo", {"buffer_size": 10})
+    with pytest.raises(ValueError, match="n_steps"):
+        make_config("ppo", {"n_steps": "64"})
+    with pytest.raises(ValueError, match="n_steps"):
+        make_config("ppo", {"n_steps": 0})
+    with pytest.raises(ValueError, match="nn.ReLU"):  # names from a whitelist, no eval
+        make_config("ppo", {"policy_kwargs": {"activation_fn": "nn.ReLU"}})
+    with pytest.raises(ValueError, match="features_extractor"):
+        make_config("sac", {"policy_kwargs": {"features_extractor": 1}})
+    with pytest.raises(ValueError, match="ortho_init"):
+        make_config("sac", {"policy_kwargs": {"ortho_init": False}})
+    with pytest.raises(ValueError, match="learning_rate"):
+        make_config("ppo", {"learning_rate": "__import__('os')"})
+    with pytest.raises(ValueError, match="dqn"):
+        make_config("dqn", {})
+
+
+def test_schedules_activations_and_net_arch_are_plain_yaml():
+    from torch import nn
+
+    config = make_config(
+        "ppo",
+        {
+            "learning_rate": "lin_1e-3",
+            "policy_kwargs": {"net_arch": {"pi": [32], "vf": [64, 64]}, "activation_fn": "relu"},
+        },
+    )
+    kwargs = model_kwargs(config)
+    assert kwargs["learning_rate"] == LinearSchedule(1e-3)
+    assert kwargs["learning_rate"](0.5) == pytest.approx(5e-4)
+    assert kwargs["policy_kwargs"] == {
+        "net_arch": {"pi": [32], "vf": [64, 64]},
+        "activation_fn": nn.ReLU,
+    }
+
+
+# -- runs --------------------------------------------------------------------------------------
+
+
+def test_tiny_ppo_run_writes_the_run_folder(tmp_path, tiny, capsys):
+    hp = tiny(TINY_PPO)
+    logs = tmp_path / "logs"
+    argv = ["train", "--env", ENV, "--algo", "ppo", "--timesteps", "128", "--log-folder",
+            str(logs), "--hyperparams", str(hp), "--env-kwargs", "control=kinematic",
+            "difficulty=0.3", "max_episode_steps=40", "--eval-freq", "64", "--eval-episodes",
+            "2", "--save-freq", "64"]  # fmt: skip
+    assert main(argv) == 0
+    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
+    assert str(run_dir) in capsys.readouterr().out
+    config = yaml.safe_load((run_dir / "config.yml").read_text())
+    assert config["n_steps"] == 64 and config["n_timesteps"] == 128
+    assert config["env_kwargs"] == CHEAP
+    args = yaml.safe_load((run_dir / "args.yml").read_text())
+    assert args["algo"] == "ppo" and args["timesteps"] == 128
+    assert (run_dir / "command.txt").read_text().startswith("vsgym train --env " + ENV)
+    assert latest_checkpoint(run_dir)[0] == 128
+    assert (run_dir / "checkpoints" / "model_64_steps.zip").is_file()
+    assert event_files(run_dir)
+    evaluations = json.loads((run_dir / "evaluations.json").read_text())
+    assert evaluations["eval_seed"] == EVAL_SEED
+    assert [e["timesteps"] for e in evaluations["evaluations"]] == [64, 128]
+    assert all(len(e["episode_rewards"]) == 2 for e in evaluations["evaluations"])
+    assert evaluations["best"]["mean_reward"] == max(
+        e["mean_reward"] for e in evaluations["evaluations"]
+    )
+    assert (run_dir / "best_model.zip").is_file() and (run_dir / "model.zip").is_file()
+    # a second run gets the next folder
+    assert tiny_train(tmp_path, hp).run_dir.name == "vsgym-PinholeServo-v0_2"
+
+
+class Kill(BaseCallback):
+    """Crash training after ``at`` steps, like a killed process (no clean-up)."""
+
+    def __init__(self, at):
+        super().__init__()
+        self.at = at
+
+    def _on_step(self):
+        if self.num_timesteps >= self.at:
+            raise RuntimeError("killed")
+        return True
+
+
+def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny):
+    hp = tiny(TINY_PPO)
+    with pytest.raises(RuntimeError, match="killed"):
+        tiny_train(tmp_path, hp, timesteps=256, callbacks=[Kill(100)])
+    run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+    assert latest_checkpoint(run_dir)[0] == 64 and not (run_dir / "model.zip").exists()
+    events_before = event_files(run_dir)
+    result = train(ENV, "ppo", timesteps=192, log_folder=tmp_path / "logs", resume=True,
+                   eval_freq=64, eval_episodes=2, save_freq=64)  # fmt: skip
+    assert result.run_dir == run_dir
+    assert result.resumed_from.name == "model_64_steps.zip"
+    assert result.num_timesteps == result.model.num_timesteps == 192
+    assert [p.name for p in (tmp_path / "logs" / "ppo").iterdir()] == [run_dir.name]
+    events_after = event_files(run_dir)
+    assert set(events_before) < set(events_after)  # same folder, old events kept
+    assert {p.parent for p in events_after} == {run_dir / "tensorboard" / "PPO_1"}
+    assert latest_checkpoint(run_dir)[0] == 192 and (run_dir / "model.zip").is_file()
+    assert (run_dir / "args-resume-1.yml").is_file()
+    assert len((run_dir / "command.txt").read_text().splitlines()) == 2
+    assert yaml.safe_load((run_dir / "config.yml").read_text())["n_timesteps"] == 192
+    evals = json.loads((run_dir / "evaluations.json").read_text())["evaluations"]
+    assert [e["timesteps"] for e in evals][-1] == 192
+    # the monitor log keeps the episodes of both segments
+    monitor = (run_dir / "monitor" / "0.monitor.csv").read_text().splitlines()
+    assert len(monitor) > 2 + 192 // CHEAP["max_episode_steps"] - 1
+
+
+def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
+    hp = tiny(TINY_SAC)
+    first = tiny_train(tmp_path, hp, algo="sac", timesteps=48, save_freq=32, eval_freq=48)
+    assert first.model.replay_buffer.size() == 48
+    assert (first.run_dir / "checkpoints" / "model_replay_buffer_48_steps.pkl").is_file()
+    result = train(ENV, "sac", timesteps=80, log_folder=tmp_path / "logs", resume=True,
+                   eval_freq=48, eval_episodes=1, save_freq=32)  # fmt: skip
+    assert result.run_dir == first.run_dir and result.num_timesteps == 80
+    assert result.model.replay_buffer.size() == 80  # 48 reloaded + 32 new transitions
+
+
+def test_bad_arguments_raise_naming_the_value(tmp_path, tiny):
+    hp = tiny(TINY_PPO)
+    with pytest.raises(ValueError, match="vsgym/Nope-v0"):
+        train("vsgym/Nope-v0", "ppo", log_folder=tmp_path)
+    with pytest.raises(ValueError, match="dqn"):
+        train(ENV, "dqn", log_folder=tmp_path)
+    with pytest.raises(ValueError, match="timesteps"):
+        train(ENV, "ppo", timesteps=0, log_folder=tmp_path)
+    with pytest.raises(ValueError, match="eval_episodes"):
+        train(ENV, "ppo", eval_episodes=-1, log_folder=tmp_path)
+    with pytest.raises(ValueError, match="no run"):
+        train(ENV, "ppo", log_folder=tmp_path, resume=True)
+    with pytest.raises(ValueError, match="seed"):
+        train(ENV, "ppo", log_folder=tmp_path, seed=EVAL_SEED, hyperparams=hp)
+    with pytest.raises(ValueError, match="difficulty"):  # the env's own check
+        train(ENV, "ppo", log_folder=tmp_path, env_kwargs={"difficulty": -1}, hyperparams=hp)
+    assert not (tmp_path / "ppo").exists()  # nothing written by a refused run
+    tiny_train(tmp_path, hp, timesteps=64)
+    with pytest.raises(ValueError, match="n_envs"):
+        train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, n_envs=2)
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--env", ENV, "--algo", "a2c", "--log-folder", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+# -- a real learning check ---------------------------------------------------------------------
+
+
+def episode_returns(env_id, env_kwargs, policy, seeds):
+    env = make_env(env_id, **env_kwargs)
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs, env))
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return float(np.mean(returns))
+
+
+def test_ppo_learns_to_servo_on_the_cheap_pinhole_env(tmp_path, tiny):
+    """4096 PPO steps (about 8 s): better than random actions and than standing still."""
+    hp = tiny(
+        "default:\n  n_steps: 256\n  batch_size: 64\n  n_epochs: 5\n  learning_rate: 1.0e-3\n"
+        "  policy_kwargs: {net_arch: [64, 64], log_std_init: -0.5}\n"
+    )
+    kwargs = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 100}
+    result = train(ENV, "ppo", timesteps=4096, log_folder=tmp_path, hyperparams=hp,
+                   env_kwargs=kwargs, eval_freq=10**6, save_freq=10**6, seed=0)  # fmt: skip
+    seeds = range(20_000, 20_020)  # neither training nor evaluation seeds
+    trained = episode_returns(
+        ENV, kwargs, lambda o, e: result.model.predict(o, deterministic=True)[0], seeds
+    )
+    random = episode_returns(ENV, kwargs, lambda o, e: e.action_space.sample(), seeds)
+    still = episode_returns(ENV, kwargs, lambda o, e: np.zeros(6, np.float32), seeds)
+    print(f"mean return: trained {trained:.2f}, random {random:.2f}, zero action {still:.2f}")
+    assert trained > random + 4.0
+    assert trained > still + 1.0  # it moves towards the goal, not only avoids losing points
