@@ -1,4 +1,12 @@
 """Training, evaluation and comparisons with stable-baselines3 (``vsgym.training``).
 
 Depends on ``vsgym.envs``; needs the ``[train]`` extra (install torch==2.13.0 first).
+``train`` runs ``vsgym train``: hyperparameters from ``hyperparams/<algo>.yml``
+(``vsgym.training.config``), run folders, checkpoints, held-out evaluation and resume
+(``vsgym.training.train``). Importing this package does not import torch or SB3.
 """
+
+from vsgym.training.config import ALGOS, load_hyperparams, make_config
+from vsgym.training.train import EVAL_SEED, TrainResult, train
+
+__all__ = ["ALGOS", "EVAL_SEED", "TrainResult", "load_hyperparams", "make_config", "train"]

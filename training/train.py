@@ -368,6 +368,11 @@ def train(
             raise ValueError(
                 f"a resumed run keeps its config; these arguments differ: {'; '.join(clashes)}"
             )
+        if timesteps is not None and timesteps <= ckpt[0]:
+            raise ValueError(
+                f"timesteps {timesteps} is not above the {ckpt[0]} steps of the last "
+                f"checkpoint of {str(run_dir)!r}: give the run's new total budget"
+            )
         if seed is None:
             seed = int(saved_args.get("seed") or 0)
         if timesteps is not None:
@@ -462,13 +467,17 @@ def train(
                 run_dir, eval_env, save_freq, eval_freq, eval_episodes, config.n_envs, evaluations
             )
             try:
-                model.learn(
-                    remaining,
-                    callback=[checkpoint, evaluation, *callbacks],
-                    tb_log_name=cls.__name__,
-                    reset_num_timesteps=ckpt is None,
-                    progress_bar=progress_bar,
-                )
+                with warnings.catch_warnings():
+                    # a DummyVecEnv evaluates a SubprocVecEnv's policy: same envs, on purpose
+                    warnings.filterwarnings("ignore", message="Training and eval env are not of")
+                    warnings.filterwarnings("ignore", message="rich is experimental")
+                    model.learn(
+                        remaining,
+                        callback=[checkpoint, evaluation, *callbacks],
+                        tb_log_name=cls.__name__,
+                        reset_num_timesteps=ckpt is None,
+                        progress_bar=progress_bar,
+                    )
             except KeyboardInterrupt:
                 _save_checkpoint(model, run_dir / "checkpoints")
                 raise

@@ -163,13 +163,13 @@ def test_tiny_ppo_run_writes_the_run_folder(tmp_path, tiny, capsys):
 class Kill(BaseCallback):
     """Crash training after ``at`` steps, like a killed process (no clean-up)."""
 
-    def __init__(self, at):
+    def __init__(self, at, error=RuntimeError):
         super().__init__()
-        self.at = at
+        self.at, self.error = at, error
 
     def _on_step(self):
         if self.num_timesteps >= self.at:
-            raise RuntimeError("killed")
+            raise self.error("killed")
         return True
 
 
@@ -198,6 +198,17 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny):
     # the monitor log keeps the episodes of both segments
     monitor = (run_dir / "monitor" / "0.monitor.csv").read_text().splitlines()
     assert len(monitor) > 2 + 192 // CHEAP["max_episode_steps"] - 1
+
+
+def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny):
+    with pytest.raises(KeyboardInterrupt):
+        ctrl_c = Kill(100, KeyboardInterrupt)
+        tiny_train(tmp_path, tiny(TINY_PPO), timesteps=256, callbacks=[ctrl_c])
+    run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+    assert latest_checkpoint(run_dir)[0] == 100
+    result = train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, eval_freq=64,
+                   eval_episodes=1, save_freq=64)  # fmt: skip
+    assert result.resumed_from.name == "model_100_steps.zip" and result.num_timesteps >= 256
 
 
 def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
@@ -231,6 +242,11 @@ def test_bad_arguments_raise_naming_the_value(tmp_path, tiny):
     tiny_train(tmp_path, hp, timesteps=64)
     with pytest.raises(ValueError, match="n_envs"):
         train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, n_envs=2)
+    with pytest.raises(ValueError, match="timesteps 64"):
+        train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, timesteps=64)
+    (tmp_path / "logs/ppo/vsgym-PinholeServo-v0_1/checkpoints/model_64_steps.zip").unlink()
+    with pytest.raises(ValueError, match="no checkpoint"):
+        train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True)
     with pytest.raises(SystemExit) as exc:
         main(["train", "--env", ENV, "--algo", "a2c", "--log-folder", str(tmp_path)])
     assert exc.value.code == 2
