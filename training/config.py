@@ -181,9 +181,12 @@ def _check(where: str, key: str, kind: str, value: Any, algo: str) -> Any:
     if kind == "schedule":
         if is_num and value > 0:
             return float(value)
-        if isinstance(value, str) and _LIN.match(value):
-            float(_LIN.match(value).group(1))
-            return value
+        match = _LIN.match(value) if isinstance(value, str) else None
+        try:
+            if match and float(match.group(1)) > 0:
+                return value
+        except ValueError:
+            pass
         raise _bad(where, key, value, "a positive number or 'lin_<initial>'")
     if kind == "auto":
         if is_num or (isinstance(value, str) and re.match(r"^auto(_[0-9.eE+-]+)?$", value)):

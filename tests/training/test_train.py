@@ -103,6 +103,8 @@ def test_unknown_and_badly_typed_keys_raise(tiny):
         make_config("sac", {"policy_kwargs": {"ortho_init": False}})
     with pytest.raises(ValueError, match="learning_rate"):
         make_config("ppo", {"learning_rate": "__import__('os')"})
+    with pytest.raises(ValueError, match="clip_range"):
+        make_config("ppo", {"clip_range": "lin_1e-3e"})
     with pytest.raises(ValueError, match="dqn"):
         make_config("dqn", {})
 
