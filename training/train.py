@@ -436,6 +436,7 @@ def train(
             model = cls.load(
                 ckpt[1], env=venv, tensorboard_log=tb_folder, device="cpu", verbose=verbose
             )
+            model.set_random_seed(train_seed)  # a resumed segment is reproducible too
             if getattr(model, "replay_buffer", None) is not None:
                 buffer = ckpt[1].with_name(f"model_replay_buffer_{ckpt[0]}_steps.pkl")
                 if buffer.is_file():

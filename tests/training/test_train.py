@@ -158,6 +158,18 @@ def test_tiny_ppo_run_writes_the_run_folder(tmp_path, tiny, capsys):
         e["mean_reward"] for e in evaluations["evaluations"]
     )
     assert (run_dir / "best_model.zip").is_file() and (run_dir / "model.zip").is_file()
+    # the evaluations ran on the held-out seed: the best model replays its evaluation
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    eval_env = make_vec_env(make_env, env_kwargs={"env_id": ENV, **CHEAP})
+    eval_env.seed(EVAL_SEED)
+    rewards, _ = evaluate_policy(
+        PPO.load(run_dir / "best_model.zip"), eval_env, 2, return_episode_rewards=True
+    )
+    eval_env.close()
+    assert rewards == pytest.approx(evaluations["best"]["episode_rewards"], abs=1e-5)
     # a second run gets the next folder
     assert tiny_train(tmp_path, hp).run_dir.name == "vsgym-PinholeServo-v0_2"
 
