@@ -277,7 +277,8 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
         path: a yml file in the same layout (default: the packaged ``<algo>.yml``).
 
     Raises:
-        ValueError: a file that is not a mapping of entries, an unknown key or a bad value.
+        ValueError: a file that is not a mapping of entries, an entry for an unregistered
+            env id, an unknown key or a bad value.
     """
     import yaml
 
@@ -288,6 +289,13 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
         data = yaml.safe_load(fh) or {}
     if not isinstance(data, Mapping) or not all(isinstance(v, Mapping) for v in data.values()):
         raise ValueError(f"{path}: expected a mapping of env ids (and 'default') to mappings")
+    import gymnasium
+
+    import vsgym.envs  # noqa: F401  (registers the ids)
+
+    unknown = sorted(str(k) for k in data if k != "default" and k not in gymnasium.registry)
+    if unknown:  # a misspelt id would silently leave its env on the defaults
+        raise ValueError(f"{path}: entries for unregistered env ids: {', '.join(unknown)}")
     merged = dict(data.get("default", {}))
     merged.update(data.get(env_id, {}))
     return make_config(algo, merged, where=f"{path.name} [{env_id}]")

@@ -89,6 +89,8 @@ def test_env_entry_overrides_default(tiny):
 def test_unknown_and_badly_typed_keys_raise(tiny):
     with pytest.raises(ValueError, match="n_stepz"):
         load_hyperparams("ppo", ENV, tiny(f"default:\n  gamma: 0.9\n{ENV}:\n  n_stepz: 8\n"))
+    with pytest.raises(ValueError, match="vsgym/PinholeServo-v1"):  # a misspelt env id
+        load_hyperparams("ppo", ENV, tiny("vsgym/PinholeServo-v1:\n  gamma: 0.9\n"))
     with pytest.raises(ValueError, match="buffer_size"):  # a SAC key in a PPO config
         make_config("ppo", {"buffer_size": 10})
     with pytest.raises(ValueError, match="n_steps"):
