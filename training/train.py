@@ -351,12 +351,12 @@ def train(
         if ckpt is None:
             raise ValueError(f"run {str(run_dir)!r} has no checkpoint yet: start a new run")
         saved = _read_yaml(run_dir / "config.yml")
-        saved_args = _read_yaml(run_dir / "args.yml")
+        saved_seed = int(_read_yaml(run_dir / "args.yml").get("seed") or 0)
         clashes = [
             f"{name}={value!r} (the run has {saved_value!r})"
             for name, value, saved_value in (
                 ("n_envs", n_envs, saved["n_envs"]),
-                ("seed", seed, saved_args.get("seed", seed)),
+                ("seed", seed, saved_seed),
                 ("hyperparams", None if hyperparams is None else str(hyperparams), None),
             )
             if value is not None and value != saved_value
@@ -373,8 +373,7 @@ def train(
                 f"timesteps {timesteps} is not above the {ckpt[0]} steps of the last "
                 f"checkpoint of {str(run_dir)!r}: give the run's new total budget"
             )
-        if seed is None:
-            seed = int(saved_args.get("seed") or 0)
+        seed = saved_seed
         if timesteps is not None:
             saved["n_timesteps"] = timesteps
         config = make_config(algo, saved, where=str(run_dir / "config.yml"))
