@@ -305,3 +305,19 @@ def test_ppo_learns_to_servo_on_the_cheap_pinhole_env(tmp_path, tiny):
     print(f"mean return: trained {trained:.2f}, random {random:.2f}, zero action {still:.2f}")
     assert trained > random + 4.0
     assert trained > still + 1.0  # it moves towards the goal, not only avoids losing points
+
+
+def test_the_wheel_ships_the_hyperparameter_files(tmp_path):
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(root)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (wheel,) = tmp_path.glob("vsgym-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for algo in ALGOS:
+        assert f"vsgym/training/hyperparams/{algo}.yml" in names
