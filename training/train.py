@@ -351,16 +351,20 @@ def train(
         if ckpt is None:
             raise ValueError(f"run {str(run_dir)!r} has no checkpoint yet: start a new run")
         saved = _read_yaml(run_dir / "config.yml")
-        saved_seed = int(_read_yaml(run_dir / "args.yml").get("seed") or 0)
+        saved_args = _read_yaml(run_dir / "args.yml")
+        saved_seed = int(saved_args.get("seed") or 0)
         clashes = [
             f"{name}={value!r} (the run has {saved_value!r})"
             for name, value, saved_value in (
+                ("env", env_id, saved_args.get("env", env_id)),
+                ("algo", algo, saved_args.get("algo", algo)),
                 ("n_envs", n_envs, saved["n_envs"]),
                 ("seed", seed, saved_seed),
-                ("hyperparams", None if hyperparams is None else str(hyperparams), None),
             )
             if value is not None and value != saved_value
         ]
+        if hyperparams is not None:
+            clashes.append(f"hyperparams={str(hyperparams)!r} (the run keeps its config.yml)")
         for key, value in (env_kwargs or {}).items():
             if saved["env_kwargs"].get(key, value) != value or key not in saved["env_kwargs"]:
                 clashes.append(f"env_kwargs {key}={value!r} (the run has {saved['env_kwargs']})")

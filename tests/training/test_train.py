@@ -258,6 +258,9 @@ def test_bad_arguments_raise_naming_the_value(tmp_path, tiny):
     tiny_train(tmp_path, hp, timesteps=64)
     with pytest.raises(ValueError, match="n_envs"):
         train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, n_envs=2)
+    run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+    with pytest.raises(ValueError, match="algo='sac'"):  # a run folder of another algo
+        train(ENV, "sac", log_folder=tmp_path / "logs", resume=run_dir)
     with pytest.raises(ValueError, match="timesteps 64"):
         train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, timesteps=64)
     (tmp_path / "logs/ppo/vsgym-PinholeServo-v0_1/checkpoints/model_64_steps.zip").unlink()
