@@ -216,6 +216,37 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny):
     assert len(monitor) > 2 + 192 // CHEAP["max_episode_steps"] - 1
 
 
+def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    logs = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "vsgym.cli", "train", "--env", ENV, "--algo", "ppo",
+           "--timesteps", "100000", "--log-folder", str(logs), "--hyperparams",
+           str(tiny(TINY_PPO)), "--env-kwargs", "control=kinematic", "max_episode_steps=40",
+           "--save-freq", "64", "--eval-freq", "100000", "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
+    deadline = time.monotonic() + 60
+    try:
+        while latest_checkpoint(run_dir) is None or latest_checkpoint(run_dir)[0] < 128:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "no checkpoint within 60 s"
+            time.sleep(0.05)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    steps = latest_checkpoint(run_dir)[0]
+    result = train(ENV, "ppo", timesteps=steps + 64, log_folder=logs, resume=True,
+                   eval_freq=64, eval_episodes=1, save_freq=64)  # fmt: skip
+    assert result.resumed_from.name == f"model_{steps}_steps.zip"
+    assert result.num_timesteps == steps + 64 and result.run_dir == run_dir
+    assert len({p.parent for p in event_files(run_dir)}) == 1
+
+
 def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny):
     with pytest.raises(KeyboardInterrupt):
         ctrl_c = Kill(100, KeyboardInterrupt)
