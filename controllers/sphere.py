@@ -24,6 +24,7 @@ I_1 = m200 m020 + m200 m002 + m020 m002 - m110^2 - m101^2 - m011^2 >= 0, used he
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field
 from typing import Literal
@@ -170,6 +171,14 @@ def select_triangles(
     return tuple(tuple(int(v) for v in tri[i]) for i in best)
 
 
+@functools.lru_cache(maxsize=16)
+def _segments(n: int) -> np.ndarray:
+    """(M, 2) index pairs i < j of all segments between n points (cached: hot in studies)."""
+    pairs = np.array(list(itertools.combinations(range(n), 2)))
+    pairs.flags.writeable = False
+    return pairs
+
+
 @dataclass(frozen=True)
 class SphereFeatures:
     """The decoupled feature vector of Tahri 2010: translation invariants, centroid, orientation.
@@ -225,9 +234,6 @@ class SphereFeatures:
     def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
         return _translation_invariants(s, self._tri, self.translation)
 
-    def _segments(self, n: int) -> np.ndarray:
-        return np.array(list(itertools.combinations(range(n), 2)))
-
     @staticmethod
     def _orientation(s: Rays, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
         """Segment orientations (..., M) on the perspective plane (eq. 34) and d theta/d Xs.
@@ -260,7 +266,7 @@ class SphereFeatures:
         """Raw features (..., T + 2 + M): translation invariants, centroid, segment angles."""
         s = self._lift(uv)
         f, _ = self._translation(s)
-        theta, _ = self._orientation(s, self._segments(s.shape[-2]))
+        theta, _ = self._orientation(s, _segments(s.shape[-2]))
         centroid = s[..., :2].mean(axis=-2)
         return np.concatenate([f, centroid, theta], axis=-1)
 
@@ -284,7 +290,7 @@ class SphereFeatures:
         _, g_tr = self._translation(s)  # (..., T, 3, 3)
         L_tr = np.einsum("...tkc,...tkcj->...tj", g_tr, Ls[..., self._tri, :, :])
         L_centroid = Ls[..., :, :2, :].mean(axis=-3)  # (..., 2, 6)
-        seg = self._segments(N)
+        seg = _segments(N)
         _, g_th = self._orientation(s, seg)  # (..., M, 2, 3)
         L_th = np.einsum("...mkc,...mkcj->...mj", g_th, Ls[..., seg, :, :]).mean(axis=-2)
         return np.concatenate([L_tr, L_centroid, L_th[..., None, :]], axis=-2)
