@@ -22,5 +22,16 @@ MAX_EPISODE_STEPS = 300
 for _id, _kwargs in _SPECS.items():
     register(id=_id, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=_kwargs)
 
-ENV_IDS: tuple[str, ...] = tuple(_SPECS)
-"""Every registered environment id; the env tests run over this list."""
+SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
+"""The ids of ``ServoEnv`` (twist actions, ``obs_mode`` features / image / dict)."""
+
+ZOOM_CONTROL_HORIZON = 200
+register(
+    id="vsgym/ZoomControl-v0",
+    entry_point="vsgym.envs.zoom_control:ZoomControlEnv",
+    max_episode_steps=ZOOM_CONTROL_HORIZON,
+    kwargs={"horizon": ZOOM_CONTROL_HORIZON},
+)
+
+ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + ("vsgym/ZoomControl-v0",)
+"""Every registered environment id; the env checker tests run over this list."""

@@ -10,7 +10,7 @@ import numpy as np
 
 import vsgym.envs  # noqa: F401  (registers the ids)
 
-__all__ = ["EpisodeLog", "EvaluationResult", "evaluate_policy"]
+__all__ = ["EpisodeLog", "EvaluationResult", "evaluate_policy", "wilson_interval"]
 
 
 @dataclass
@@ -25,6 +25,7 @@ class EpisodeLog:
     uv: np.ndarray  # (T+1, N, 2) pixels
     uv_star: np.ndarray  # (N, 2)
     focal: np.ndarray  # (T+1,)
+    detection_error_px: float = float("nan")  # mean over steps, where the env reports it
 
 
 @dataclass
@@ -67,12 +68,31 @@ class EvaluationResult:
                 "median": float(np.median(final[:, 1])),
                 "max": float(final[:, 1].max()),
             },
+            "success_rate_ci95": wilson_interval(
+                sum(e.success for e in self.episodes), len(self.episodes)
+            ),
+            "detection_error_px": _nanmean([e.detection_error_px for e in self.episodes]),
             "steps_to_converge": {
                 "median": float(np.median(steps)) if len(steps) else None,
                 "max": int(steps.max()) if len(steps) else None,
             },
             "seconds": self.seconds,
         }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> list[float]:
+    """95 % Wilson score interval [low, high] of a success rate (``successes`` of ``n``)."""
+    if n <= 0:
+        raise ValueError(f"n must be > 0, got {n}")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [float(max(centre - half, 0.0)), float(min(centre + half, 1.0))]
+
+
+def _nanmean(values) -> float | None:
+    arr = np.asarray(values, dtype=float)
+    return float(np.nanmean(arr)) if np.isfinite(arr).any() else None
 
 
 def evaluate_policy(
@@ -129,6 +149,10 @@ def evaluate_policy(
                     uv=np.array([i["uv"] for i in trace]),
                     uv_star=model.uv_star,
                     focal=np.array([i["focal"] for i in trace]),
+                    detection_error_px=_nanmean(
+                        [i.get("detection_error_px", np.nan) for i in trace]
+                    )
+                    or float("nan"),
                 )
             )
     finally:

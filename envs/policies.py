@@ -8,13 +8,23 @@ divided by the env's unit twist and clipped to [-1, 1].
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from vsgym._checks import finite_scalar
 from vsgym.controllers import FEATURE_SETS, IBVS, make_features
 from vsgym.envs.servo_env import NominalModel
 
-__all__ = ["AnalyticPolicy", "CONTROLLERS"]
+__all__ = [
+    "AnalyticPolicy",
+    "CONTROLLERS",
+    "FixedZoom",
+    "HeuristicZoom",
+    "ZoomAgent",
+    "ZOOM_POLICIES",
+    "make_policy",
+]
 
 CONTROLLERS: tuple[str, ...] = tuple(FEATURE_SETS)
 """Names of the analytic controllers: one per feature set of ``vsgym.controllers``."""
@@ -105,3 +115,141 @@ class AnalyticPolicy:
             rate = (new_focal - focal) / (m.dt * lens.max_rate)
             action = np.append(action, np.clip(rate, -1.0, 1.0))
         return action.astype(np.float32)
+
+
+class FixedZoom:
+    """Fixed zoom on ``vsgym/ZoomControl-v0``: the lens stays at the env's ``initial_focal``.
+
+    The focal itself is an env argument (``initial_focal``), so that a fixed-zoom
+    baseline at f px is ``gym.make("vsgym/ZoomControl-v0", initial_focal=f)`` with this
+    policy; the invariant controller in the env still positions the camera.
+    """
+
+    name = "fixed-zoom"
+
+    def reset(self, env) -> None:
+        """Nothing to prepare: the action is always zero."""
+
+    def __call__(self, obs) -> np.ndarray:
+        """Zero focal rate."""
+        return np.zeros(1, dtype=np.float32)
+
+
+class HeuristicZoom:
+    """The heuristic zoom law (``BorderSizeZoom``) as a policy of ``vsgym/ZoomControl-v0``.
+
+    It reads the env's last detection (``env.unwrapped.detection``: the detected pixels
+    the controller servos on, no ground truth): zoom out near the border, keep the
+    target's size in ``size_band``; while a point is lost, zoom out at the fastest rate.
+
+    Args:
+        size_band, margin: as for ``vsgym.controllers.zoom.BorderSizeZoom``.
+    """
+
+    name = "heuristic-zoom"
+
+    def __init__(self, size_band: tuple[float, float] = (0.3, 0.5), margin: float = 0.05):
+        self.size_band = size_band
+        self.margin = margin
+        self._env = None
+
+    def reset(self, env) -> None:
+        """Build the law for the env's camera and lens."""
+        from vsgym.controllers.zoom import BorderSizeZoom
+
+        self._env = env.unwrapped
+        cam = self._env.camera0
+        self._law = BorderSizeZoom(
+            cam.width, cam.height, cam.zoom, size_band=self.size_band, margin=self.margin
+        )
+
+    def __call__(self, obs) -> np.ndarray:
+        """Focal rate (fraction of the lens' fastest) towards the law's focal."""
+        if self._env is None:
+            raise ValueError("call policy.reset(env) after env.reset()")
+        env = self._env
+        det, f, lens = env.detection, env.camera.f, env.camera.zoom
+        if not det["visible"][: env.n_points].all():
+            return np.array([-1.0], dtype=np.float32)
+        uv = det["uv"][: env.n_points][None]
+        new_f = self._law(uv, np.array([f]), env.robot.dt)[0]
+        rate = (new_f - f) / (env.robot.dt * lens.max_rate)
+        return np.array([np.clip(rate, -1.0, 1.0)], dtype=np.float32)
+
+
+MODELS_DIR = Path(__file__).parent / "models"
+ZOOM_AGENT_MODEL = MODELS_DIR / "zoom_agent.zip"
+"""The shipped zoom agent (PPO); ``models/zoom_agent.json`` records how it was trained."""
+
+
+class ZoomAgent:
+    """A trained SB3 zoom agent as a policy of ``vsgym/ZoomControl-v0``.
+
+    Args:
+        model: path of an SB3 model zip (PPO or SAC); default the shipped agent.
+        deterministic: use the mean action (the evaluation convention).
+
+    Raises:
+        FileNotFoundError: ``model`` does not exist.
+    """
+
+    name = "zoom-agent"
+
+    def __init__(self, model: str | Path | None = None, *, deterministic: bool = True) -> None:
+        path = Path(model) if model is not None else ZOOM_AGENT_MODEL
+        if not path.is_file():
+            raise FileNotFoundError(f"no zoom-agent model at {path}")
+        from stable_baselines3 import PPO, SAC
+
+        for algo in (PPO, SAC):
+            try:
+                self.model = algo.load(path, device="cpu")
+                break
+            except (ValueError, KeyError, RuntimeError, TypeError):
+                continue
+        else:
+            raise ValueError(f"{path} is neither a PPO nor a SAC model")
+        self.path = path
+        self.deterministic = deterministic
+
+    def reset(self, env) -> None:
+        """Check that the model fits the env's spaces."""
+        space = env.observation_space
+        if self.model.observation_space.shape != space.shape:
+            raise ValueError(
+                f"the model {self.path} expects observations of shape "
+                f"{self.model.observation_space.shape}, the env gives {space.shape}"
+            )
+
+    def __call__(self, obs) -> np.ndarray:
+        """The model's action for ``obs``."""
+        action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        return np.asarray(action, dtype=np.float32)
+
+
+ZOOM_POLICIES: tuple[str, ...] = ("fixed-zoom", "heuristic-zoom", "zoom-agent")
+"""Policies of ``vsgym/ZoomControl-v0`` (the env's invariant controller positions)."""
+
+
+def make_policy(name: str, env_id: str, *, gain: float = 1.0, model: str | Path | None = None):
+    """The policy ``name`` for env ``env_id``: an analytic controller or a zoom policy.
+
+    Raises:
+        ValueError: an unknown name, or a policy that does not drive that env.
+    """
+    zoom_env = env_id == "vsgym/ZoomControl-v0"
+    if name in ZOOM_POLICIES:
+        if not zoom_env:
+            raise ValueError(f"controller {name!r} drives vsgym/ZoomControl-v0 only, not {env_id}")
+        if name == "fixed-zoom":
+            return FixedZoom()
+        if name == "heuristic-zoom":
+            return HeuristicZoom()
+        return ZoomAgent(model)
+    if zoom_env:
+        raise ValueError(
+            f"vsgym/ZoomControl-v0 takes a zoom policy ({', '.join(ZOOM_POLICIES)}), got {name!r}"
+        )
+    if model is not None:
+        raise ValueError(f"--model is for zoom-agent, not for {name!r}")
+    return AnalyticPolicy(name, gain=gain)

@@ -116,6 +116,10 @@ class ServoEnv(gym.Env):
         control: "velocity" (motors + physics) or "kinematic".
         max_speed, max_rotation_speed: twist of a unit action.
         success_translation, success_rotation: success tolerances (m, deg).
+        lens: (f_min, f_max, max_rate) of the zoom lens, px and px/s (default
+            (0.5 f, 4 f, 2 f)); ``focal`` is the focal at the start of an episode.
+        disc_radius: radius of the target's discs, m (default 25 mm, 6 mm for malis7,
+            times ``target_scale`` / 0.3).
         render_mode: None, "rgb_array" (the camera image) or "human" (PyBullet GUI).
 
     Version history: v0, first release.
@@ -146,6 +150,8 @@ class ServoEnv(gym.Env):
         max_rotation_speed: float = 0.5,
         success_translation: float = 0.002,
         success_rotation: float = 0.5,
+        lens: tuple[float, float, float] | None = None,
+        disc_radius: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
@@ -157,6 +163,8 @@ class ServoEnv(gym.Env):
             choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
         if zoom and camera != "pinhole":
             raise ValueError("zoom is available for the pinhole camera only")
+        if lens is not None and not zoom:
+            raise ValueError(f"lens={lens} needs zoom=True")
         self.render_mode = render_mode
         self.difficulty = finite_scalar("difficulty", difficulty, nonneg=True)
         self.pixel_noise = finite_scalar("pixel_noise", pixel_noise, nonneg=True)
@@ -183,8 +191,13 @@ class ServoEnv(gym.Env):
         if camera == "pinhole":
             w, h = image_size or (128, 128)
             f = focal or float(w)
-            lens = ZoomLens(0.5 * f, 4.0 * f, max_rate=2.0 * f) if zoom else None
-            self.camera0: Camera = PinholeCamera(f, w / 2, h / 2, w, h, zoom=lens)
+            zoom_lens = None
+            if zoom:
+                f_min, f_max, rate = lens or (0.5 * f, 4.0 * f, 2.0 * f)
+                zoom_lens = ZoomLens(f_min, f_max, max_rate=rate)
+                if not zoom_lens.contains(f):
+                    raise ValueError(f"focal {f} is outside the lens range [{f_min}, {f_max}]")
+            self.camera0: Camera = PinholeCamera(f, w / 2, h / 2, w, h, zoom=zoom_lens)
         else:
             w, h = image_size or (640, 480)
             self.camera0 = UnifiedCamera(focal or 500.0, w / 2, h / 2, w, h, xi)
@@ -199,7 +212,11 @@ class ServoEnv(gym.Env):
         self.target = Target(base.name, base.points * s, desired, base.source)
         self.T_wc_goal = make_pose(_LOOK_DOWN, [0.40, 0.0, 0.50])
         self.T_wt = self.T_wc_goal @ invert(self.target.desired_pose)
-        self.disc_radius = 0.025 * s / 0.3 if target != "malis7" else 0.006 * s / 0.3
+        self.disc_radius = (
+            finite_scalar("disc_radius", disc_radius, positive=True)
+            if disc_radius is not None
+            else (0.025 if target != "malis7" else 0.006) * s / 0.3
+        )
 
         self.world = World(gui=render_mode == "human")
         self.robot = Robot(self.world, control=control)
@@ -341,6 +358,13 @@ class ServoEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode from a random displacement of the goal pose."""
         super().reset(seed=seed)
+        self._start_episode()
+        uv, visible = self._measure(self._T_wc)
+        errors = pose_error(self._T_wc, self.T_wc_goal)
+        return self._observation(uv, visible), self._info(uv, visible, None, {}, errors)
+
+    def _start_episode(self) -> None:
+        """Draw the episode's nominal model and start pose, and move the arm there."""
         self.camera = self.camera0
         self.robot.reset_joints(self.q_goal)
         if self._uv_goal is None:
@@ -361,19 +385,11 @@ class ServoEnv(gym.Env):
             raise RuntimeError("no reachable start pose with the target in view in 200 draws")
         self.robot.reset_joints(q)
         self._T_wc = self.robot.camera_pose()
-        uv, visible = self._measure(self._T_wc)
         self._steps = 0
-        errors = pose_error(self._T_wc, self.T_wc_goal)
-        return self._observation(uv, visible), self._info(uv, visible, None, {}, errors)
 
     def step(self, action):
         """Apply a scaled camera twist (and zoom rate) for one control period."""
-        a = np.asarray(action, dtype=float)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action contains NaN or infinite values: {a}")
-        a = np.clip(a, -1.0, 1.0)
+        a = self._checked_action(action)
         self.robot.apply_twist(a[:6] * self.max_twist, self._T_wc)
         if self.zoom:
             lens = self.camera.zoom
@@ -399,6 +415,15 @@ class ServoEnv(gym.Env):
         obs = self._observation(uv, visible)
         info = self._info(uv, visible, reason, terms, (t_err, r_err), -terms["feature_error"])
         return obs, reward, reason is not None, False, info
+
+    def _checked_action(self, action) -> np.ndarray:
+        """The action as floats clipped to [-1, 1]; a wrong shape or NaN raise ValueError."""
+        a = np.asarray(action, dtype=float)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or infinite values: {a}")
+        return np.clip(a, -1.0, 1.0)
 
     def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> float:
         if not visible.any():

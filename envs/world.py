@@ -26,6 +26,37 @@ def _pose_to_pybullet(T: Pose) -> tuple[list[float], list[float]]:
     return list(T[:3, 3]), list(Rotation.from_matrix(T[:3, :3]).as_quat())
 
 
+_DISC_SEGMENTS = 96
+DISC_THICKNESS = 1e-3
+"""Thickness of the target's discs, metres (their visible face is half of it nearer)."""
+
+
+def _disc_mesh(radius: float, thickness: float) -> tuple[list, list]:
+    """A disc of ``radius`` as a 96-gon of the same area, both faces ``thickness`` apart.
+
+    PyBullet's own cylinders are low-polygon and, for small radii, drawn visibly larger
+    than asked (about 1.3x the radius at 3 mm): detection and its fast rasterized twin
+    (``vsgym.envs.raster``) need the disc the target claims.
+    """
+    k = _DISC_SEGMENTS
+    # circumradius of the k-gon with the circle's area
+    rc = radius * np.sqrt(2 * np.pi / (k * np.sin(2 * np.pi / k)))
+    a = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
+    ring = np.stack([rc * np.cos(a), rc * np.sin(a)], axis=1)
+    verts = []
+    for z in (-thickness / 2, thickness / 2):
+        verts += [[0.0, 0.0, z]] + [[x, y, z] for x, y in ring]
+    idx = []
+    for face, flip in ((0, True), (k + 1, False)):
+        for j in range(k):
+            tri = [face, face + 1 + j, face + 1 + (j + 1) % k]
+            idx += tri[::-1] if flip else tri
+    for j in range(k):  # the rim
+        a0, a1, b0, b1 = 1 + j, 1 + (j + 1) % k, k + 2 + j, k + 2 + (j + 1) % k
+        idx += [a0, b0, a1, a1, b0, b1]
+    return verts, idx
+
+
 class World:
     """A PyBullet client with named bodies.
 
@@ -91,14 +122,15 @@ class World:
         if len(pts) > len(PALETTE_RGBA):
             raise ValueError(f"at most {len(PALETTE_RGBA)} coloured points, got {len(pts)}")
         far_z = pts[:, 2].max() + 0.01  # board plane behind every point (target frame z)
-        thickness = 1e-3
+        thickness = DISC_THICKNESS
+        disc_vertices, disc_indices = _disc_mesh(radius, thickness)
         shapes, positions = [], []
         for i, X in enumerate(pts):
             shapes.append(
                 p.createVisualShape(
-                    p.GEOM_CYLINDER,
-                    radius=radius,
-                    length=thickness,
+                    p.GEOM_MESH,
+                    vertices=disc_vertices,
+                    indices=disc_indices,
                     rgbaColor=list(PALETTE_RGBA[i]),
                     physicsClientId=c,
                 )

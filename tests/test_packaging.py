@@ -60,6 +60,8 @@ def test_wheel_holds_one_namespace(wheel):
     for sub in ("commands", "controllers", "envs", "training"):
         assert f"vsgym/{sub}/__init__.py" in names
     assert "vsgym/py.typed" in names
+    # the shipped zoom agent and the record of how it was trained
+    assert {"vsgym/envs/models/zoom_agent.zip", "vsgym/envs/models/zoom_agent.json"} <= set(names)
 
 
 def test_wheel_install_imports_outside_the_repo(wheel, tmp_path):

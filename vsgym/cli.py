@@ -23,7 +23,11 @@ COMMANDS: tuple[str, ...] = (
     "vsgym.commands.evaluate",
     "vsgym.commands.train",
 )
-STUDIES: tuple[str, ...] = ("vsgym.commands.convergence", "vsgym.commands.robustness")
+STUDIES: tuple[str, ...] = (
+    "vsgym.commands.convergence",
+    "vsgym.commands.robustness",
+    "vsgym.commands.zoom_study",
+)
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)
 
 
@@ -57,7 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, FileNotFoundError) as exc:
         parser.exit(2, f"vsgym {args.command}: error: {exc}\n")
 
 

@@ -16,7 +16,7 @@ from vsgym.freecam import ServoResult
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["plot_servo_run", "plot_zoom_servo_run", "plot_robustness_map"]
+__all__ = ["plot_servo_run", "plot_zoom_servo_run", "plot_robustness_map", "plot_zoom_comparison"]
 
 
 def _pyplot():
@@ -301,4 +301,82 @@ def plot_episodes(
         ax.set(xlabel="time (s)", ylabel=label, title=label.split(" (")[0] + " (green: success)")
         ax.grid(True, alpha=0.3)
     fig.suptitle(title)
+    return fig
+
+
+def plot_zoom_comparison(
+    rows: list[dict],
+    focal_traces: dict[str, np.ndarray],
+    *,
+    dt: float,
+    tolerance: tuple[float, float],
+) -> Figure:
+    """Zoom policies side by side: success, final error, detection error, focal over time.
+
+    Args:
+        rows: the rows of ``vsgym study zoom`` (``label``, success rate and interval,
+            median final errors and intervals, detection error).
+        focal_traces: per label, the median focal length (px) at each step.
+        dt: seconds per step.
+        tolerance: success tolerance (m, deg), drawn on the error panel.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4.4), constrained_layout=True)
+    labels = [r["label"] for r in rows]
+    x = np.arange(len(rows))
+    colors = [
+        "tab:green"
+        if r["label"] == "zoom-agent"
+        else "tab:orange"
+        if "heuristic" in r["label"]
+        else "tab:gray"
+        for r in rows
+    ]
+
+    def bars(ax, values, lows, highs, ylabel, title):
+        values, lows, highs = (np.asarray(v, dtype=float) for v in (values, lows, highs))
+        err = np.stack([values - lows, highs - values])
+        ax.bar(x, values, color=colors, yerr=err, capsize=3)
+        ax.set_xticks(x, labels, rotation=35, ha="right")
+        ax.set(ylabel=ylabel, title=title)
+        ax.grid(True, axis="y", alpha=0.3)
+
+    sr = [100 * r["success_rate"] for r in rows]
+    bars(
+        axes[0],
+        sr,
+        [100 * r["success_rate_ci95"][0] for r in rows],
+        [100 * r["success_rate_ci95"][1] for r in rows],
+        "success rate (%)",
+        "success (95 % Wilson interval)",
+    )
+    t = [r["final_translation_error_mm"] for r in rows]
+    bars(
+        axes[1],
+        [v["median"] for v in t],
+        [v["ci95"][0] for v in t],
+        [v["ci95"][1] for v in t],
+        "final translation error (mm)",
+        "median final error (95 % bootstrap)",
+    )
+    axes[1].axhline(1e3 * tolerance[0], color="k", ls="--", lw=0.8, label="tolerance")
+    axes[1].set_yscale("log")
+    axes[1].legend()
+    det = [r["detection_error_px"] or np.nan for r in rows]
+    axes[2].bar(x, det, color=colors)
+    axes[2].set_xticks(x, labels, rotation=35, ha="right")
+    axes[2].set(ylabel="mean detection error (px)", title="centroid error of the detected discs")
+    axes[2].grid(True, axis="y", alpha=0.3)
+    ax = axes[3]
+    for (label, trace), color in zip(focal_traces.items(), colors):
+        ax.plot(
+            np.arange(len(trace)) * dt,
+            trace,
+            color=color,
+            lw=1.2 if "fixed" in label else 2,
+            label=label,
+        )
+    ax.set(xlabel="time (s)", ylabel="focal length (px)", title="median focal length")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
     return fig

@@ -7,21 +7,24 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vsgym.envs
-from vsgym.envs import ENV_IDS
+from vsgym.envs import ENV_IDS, SERVO_ENV_IDS
 from vsgym.envs.policies import AnalyticPolicy
 
 FAST = {"control": "kinematic"}
 
 
-@pytest.fixture(params=ENV_IDS)
+@pytest.fixture(params=SERVO_ENV_IDS)
 def env_id(request):
     return request.param
 
 
 def test_ids_are_registered_with_a_time_limit():
-    assert set(ENV_IDS) == {"vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0"}
-    for eid in ENV_IDS:
+    servo = {"vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0"}
+    assert set(SERVO_ENV_IDS) == servo
+    assert set(ENV_IDS) == servo | {"vsgym/ZoomControl-v0"}
+    for eid in SERVO_ENV_IDS:
         assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
+    assert gym.spec("vsgym/ZoomControl-v0").max_episode_steps == vsgym.envs.ZOOM_CONTROL_HORIZON
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])

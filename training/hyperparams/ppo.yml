@@ -28,3 +28,18 @@ vsgym/ZoomServo-v0:
 vsgym/FisheyeServo-v0:
   env_kwargs:
     control: kinematic
+
+# the zoom agent shipped in vsgym/envs/models/ (README: "Learned zoom control")
+vsgym/ZoomControl-v0:
+  n_timesteps: 100000
+  n_envs: 2
+  env_kwargs:
+    detection: fast
+  n_steps: 1024
+  batch_size: 128
+  gamma: 0.99
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -0.5

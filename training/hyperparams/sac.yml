@@ -28,3 +28,12 @@ vsgym/ZoomServo-v0:
 vsgym/FisheyeServo-v0:
   env_kwargs:
     control: kinematic
+
+vsgym/ZoomControl-v0:
+  n_timesteps: 100000
+  env_kwargs:
+    detection: fast
+  learning_starts: 2000
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: relu

@@ -28,7 +28,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "converge, a figure of the trajectories and optionally a video. Needs the [envs] extra.",
     )
     p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
-    p.add_argument("--controller", default="sdelta", help="points, sdelta, it, ...")
+    p.add_argument(
+        "--controller",
+        default="sdelta",
+        help="an analytic controller (points, sdelta, it, invariant, ...) or, on "
+        "vsgym/ZoomControl-v0, a zoom policy: fixed-zoom (with --env-kwargs "
+        "initial_focal=F), heuristic-zoom or zoom-agent",
+    )
+    p.add_argument(
+        "--model", type=Path, default=None, help="zoom-agent model zip (default: the shipped one)"
+    )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--gain", type=float, default=1.0, help="lambda, 1/s")
@@ -45,14 +54,14 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
     from vsgym.envs import ENV_IDS
     from vsgym.envs.evaluation import evaluate_policy
-    from vsgym.envs.policies import AnalyticPolicy
+    from vsgym.envs.policies import make_policy
     from vsgym.io import write_json
 
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {args.env!r}")
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be > 0, got {args.episodes}")
-    policy = AnalyticPolicy(args.controller, gain=args.gain)
+    policy = make_policy(args.controller, args.env, gain=args.gain, model=args.model)
     env_kwargs = dict(args.env_kwargs)
     frames: list = []
     on_frame = None
