@@ -6,7 +6,7 @@ PIP    := $(BIN)/python -m pip --disable-pip-version-check
 # torch, when an extra needs it, must be the CPU build on local disk: install
 # torch==2.13.0 before `.[train]`, never a bare `torch`.
 
-.PHONY: demo test lint bench figures clean
+.PHONY: demo test lint bench figures clean zoom-agent zoom-study
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,16 @@ lint: $(VENV)/.dev
 test: $(VENV)/.dev lint
 	$(BIN)/pytest -q
 
+# The shipped zoom agent (envs/models/zoom_agent.json records this command and its run),
+# then the comparison of the README ("Learned zoom control") on 200 held-out seeds.
+zoom-agent: $(VENV)/.dev
+	$(BIN)/vsgym train --env vsgym/ZoomControl-v0 --algo ppo --seed 0 --log-folder runs/zoom-train \
+		--eval-freq 20000 --eval-episodes 20 --save-freq 10000
+
+zoom-study: $(VENV)/.dev
+	$(BIN)/vsgym study zoom --episodes 200 --json runs/zoom-study/zoom.json --out runs/zoom-study
+	cp runs/zoom-study/zoom.png docs/zoom-comparison.png
+
 # Benchmarks run in their own environment, with panda-gym as the reference.
 .venv-bench/.ok: pyproject.toml
 	$(PYTHON) -m venv .venv-bench
@@ -49,6 +59,7 @@ bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_freecam.py
 	.venv-bench/bin/python benchmarks/bench_convergence.py
 	.venv-bench/bin/python benchmarks/bench_envs.py
+	.venv-bench/bin/python benchmarks/bench_zoom_detection.py
 
 # The README's figures, regenerated from the commands that produce them.
 figures: $(VENV)/.envs

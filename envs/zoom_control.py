@@ -87,6 +87,12 @@ class ZoomControlEnv(ServoEnv):
     ``success_rotation`` deg of the goal. The reference image is the exact projection
     of the target at the goal (taken once, carefully, not by the detector).
 
+    Defaults: 320x240 image, f from 300 to 2400 px at up to 1500 px/s, discs of 3 mm
+    radius 30 cm away at the goal (3 px at ``f_min``, 24 px at ``f_max``; the target
+    overflows the image beyond about 1900 px), gain 2 /s, 200 steps (6.7 s), start
+    difficulty 0.7 (3.5 cm translation std, up to 7 deg tilt and 21 deg roll), success
+    within 2 mm and 0.5 deg.
+
     ``info`` adds to ``ServoEnv``'s: ``detection_error_px`` (mean over visible points),
     ``servo_error`` and ``twist``; ``detection`` holds the last detected pixels,
     visibility and blob sizes (what the heuristic zoom law reads).
