@@ -22,7 +22,7 @@ $(VENV)/.envs: pyproject.toml | $(BIN)/python
 # torch first: the CPU build on local disk, so that stable-baselines3 does not pull CUDA
 $(VENV)/.dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -e '.[envs,train,dev]'
+	$(PIP) install -q -e '.[envs,train,dev,ray]'
 	touch $@ $(VENV)/.core $(VENV)/.envs
 
 # The main job: one episode of the fisheye env, sphere features detected on the image.

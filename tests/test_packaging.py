@@ -14,7 +14,7 @@ BLOCK_HEAVY = """
 import importlib.abc, sys
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name.split('.')[0] in {'pybullet', 'gymnasium', 'torch', 'stable_baselines3'}:
+        if name.split('.')[0] in {'pybullet', 'gymnasium', 'torch', 'stable_baselines3', 'ray'}:
             raise ImportError(f'{name} is blocked in this test')
 sys.meta_path.insert(0, Block())
 """
@@ -29,8 +29,9 @@ def run_python(code, cwd, env=None):
 def test_core_and_controllers_import_without_pybullet_gymnasium_torch(tmp_path):
     code = BLOCK_HEAVY + (
         "import vsgym.cameras, vsgym.geometry, vsgym.targets, vsgym.freecam, vsgym.controllers\n"
-        "import vsgym.cli, vsgym.plotting\n"
-        "heavy = {'pybullet', 'gymnasium', 'torch'} & set(sys.modules)\n"
+        "import vsgym.cli, vsgym.plotting, vsgym.parallel\n"
+        "vsgym.cli.build_parser()\n"
+        "heavy = {'pybullet', 'gymnasium', 'torch', 'ray'} & set(sys.modules)\n"
         "assert not heavy, heavy\n"
         "print('ok')\n"
     )

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from vsgym import __version__
+from vsgym.parallel import TaskError
 
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
@@ -58,6 +59,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (ValueError, TypeError) as exc:
+        parser.exit(2, f"vsgym {args.command}: error: {exc}\n")
+    except TaskError as exc:  # reported with its seed; nothing was written
+        parser.exit(1, f"vsgym {args.command}: error: {exc}\n")
+    except ImportError as exc:
+        if "vsgym[ray]" not in str(exc):
+            raise
         parser.exit(2, f"vsgym {args.command}: error: {exc}\n")
 
 
