@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -694,6 +694,66 @@ def _affine(H: FloatArray, uv: FloatArray) -> FloatArray:
     return np.einsum("...ij,...nj->...ni", H[..., :2, :2], uv) + H[..., None, :2, 2]
 
 
+ROWS_PER_TASK = 4
+"""Grid rows of a robustness map computed as one task (``vsgym.parallel``)."""
+
+
+@dataclass(frozen=True)
+class _MapRows:
+    """One task of ``robustness_map``: some rows of cells (picklable, no randomness)."""
+
+    features_name: str
+    camera: Camera
+    target: Target
+    desired_pose: Pose | None
+    models: list
+    uv: Pixels
+    depth: FloatArray
+    empirical: bool
+    gain: float
+    max_iter: int
+    start_displacement: tuple
+    label: str = ""
+    seed: None = None
+
+
+def _map_rows(task: _MapRows) -> dict[str, np.ndarray]:
+    """The grids (margin, Bauer-Fike sum, ||Q - I||, coefficients, loop) of the task's rows."""
+    from vsgym.controllers import make_features
+
+    models, camera, uv, depth = task.models, task.camera, task.uv, task.depth
+    shape = (len(models), len(models[0]))
+    out = {
+        "margin": np.empty(shape),
+        "bauer_fike": np.empty(shape),
+        "q_distance": np.empty(shape),
+        "coeffs": np.empty(shape + (7,)),
+    }
+    # cells sharing a nominal camera are computed as one batch of depth estimates
+    groups: dict[tuple, list[tuple[int, int]]] = {}
+    for iy, row in enumerate(models):
+        for ix, model in enumerate(row):
+            groups.setdefault(tuple(_camera_vector(model.camera)), []).append((iy, ix))
+    for cells in groups.values():
+        cam_hat = models[cells[0][0]][cells[0][1]].camera
+        feats = make_features(task.features_name, cam_hat, task.target)
+        z_hat = np.stack([models[iy][ix].depth_hat for iy, ix in cells])
+        Q = closed_loop_matrix(feats, camera, uv, depth, z_hat)
+        mu = sensitivities(feats, uv, z_hat)
+        g = parameter_errors(camera, cam_hat, depth, z_hat)
+        idx = tuple(np.array(cells).T)
+        out["margin"][idx] = stability_margin(Q)
+        out["bauer_fike"][idx] = bauer_fike_sum(mu, g)
+        out["q_distance"][idx] = np.linalg.norm(Q - np.eye(6), ord=2, axis=(-2, -1))
+        out["coeffs"][idx] = characteristic_coefficients(Q)
+    if task.empirical:
+        out["converged"], out["iterations"] = _empirical(
+            task.features_name, camera, task.target, task.desired_pose, models, uv, depth,
+            task.gain, task.max_iter, task.start_displacement,
+        )  # fmt: skip
+    return out
+
+
 def robustness_map(
     features_name: str,
     camera: Camera,
@@ -707,7 +767,11 @@ def robustness_map(
     gain: float = 0.1,
     max_iter: int = 1000,
     start_displacement: Sequence[float] = (0.01, -0.01, 0.01, 0.02, -0.02, 0.01),
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: bool = False,
+    rows_per_task: int = ROWS_PER_TASK,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
 ) -> RobustnessMap:
     """Map eig(Q), Bauer-Fike, Kharitonov and empirical convergence over two error axes.
 
@@ -725,9 +789,16 @@ def robustness_map(
         max_iter: its iteration limit.
         start_displacement: its start, (t in m, rotation vector in rad) about the goal,
             in the goal camera frame.
-        progress: optional callback (stage, done, total).
+        progress: show a progress bar of the tasks.
+        rows_per_task: grid rows computed as one task; the cells are independent, the
+            result does not depend on it (nor on the backend).
+        backend: ``"local"`` or ``"ray"`` (``vsgym.parallel.run_tasks``); the result
+            does not depend on it, nor on ``workers``.
+        workers: local processes, or CPUs of a local Ray.
+        address: a running Ray cluster (``"auto"``), with backend ``"ray"``.
     """
     from vsgym.controllers import FEATURE_SETS, make_features
+    from vsgym.parallel import chunks, run_tasks
 
     choice("controller", features_name, tuple(FEATURE_SETS))
     if not isinstance(x, ErrorAxis) or not isinstance(y, ErrorAxis):
@@ -735,6 +806,7 @@ def robustness_map(
     if x.name == y.name:
         raise ValueError(f"the two axes must differ, got {x.name!r} twice")
     grid = positive_int("grid", grid)
+    rows_per_task = positive_int("rows_per_task", rows_per_task)
     camera = dataclasses.replace(camera, zoom=None)
     uv, depth, _ = goal_image(camera, target, desired_pose)
     xv, yv = x.values(grid), y.values(grid)
@@ -746,28 +818,34 @@ def robustness_map(
         [nominal_model(camera, depth, {x.name: float(a), y.name: float(b)}, direction) for a in xv]
         for b in yv
     ]
-    shape = (grid, grid)
-    margin, bf, qd = np.empty(shape), np.empty(shape), np.empty(shape)
-    coeffs = np.empty(shape + (7,))
-    # cells sharing a nominal camera are computed as one batch of depth estimates
-    groups: dict[tuple, list[tuple[int, int]]] = {}
-    for iy, row in enumerate(models):
-        for ix, model in enumerate(row):
-            groups.setdefault(tuple(_camera_vector(model.camera)), []).append((iy, ix))
-    for done, cells in enumerate(groups.values()):
-        cam_hat = models[cells[0][0]][cells[0][1]].camera
-        feats = make_features(features_name, cam_hat, target)
-        z_hat = np.stack([models[iy][ix].depth_hat for iy, ix in cells])
-        Q = closed_loop_matrix(feats, camera, uv, depth, z_hat)
-        mu = sensitivities(feats, uv, z_hat)
-        g = parameter_errors(camera, cam_hat, depth, z_hat)
-        idx = tuple(np.array(cells).T)
-        margin[idx] = stability_margin(Q)
-        bf[idx] = bauer_fike_sum(mu, g)
-        qd[idx] = np.linalg.norm(Q - np.eye(6), ord=2, axis=(-2, -1))
-        coeffs[idx] = characteristic_coefficients(Q)
-        if progress is not None:
-            progress("Q", done + 1, len(groups))
+    start = tuple(float(v) for v in float_array("start_displacement", start_displacement, (6,)))
+    tasks = [
+        _MapRows(
+            features_name,
+            camera,
+            target,
+            desired_pose,
+            models[rows.start : rows.stop],
+            uv,
+            depth,
+            empirical,
+            gain,
+            max_iter,
+            start,
+            label=f"rows {rows.start}-{rows.stop - 1}",
+        )  # fmt: skip
+        for rows in chunks(grid, rows_per_task)
+    ]
+    parts = run_tasks(
+        _map_rows,
+        tasks,
+        backend=backend,
+        workers=workers,
+        address=address,
+        desc="robustness map",
+        progress=progress,
+    )
+    grids = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     result = RobustnessMap(
         features=features_name,
         target=target.name,
@@ -775,26 +853,24 @@ def robustness_map(
         y=y,
         x_values=xv,
         y_values=yv,
-        margin=margin,
-        bauer_fike=bf,
-        q_distance=qd,
-        kharitonov=np.zeros(shape, dtype=bool),
+        margin=grids["margin"],
+        bauer_fike=grids["bauer_fike"],
+        q_distance=grids["q_distance"],
+        kharitonov=np.zeros((grid, grid), dtype=bool),
         direction=direction,
     )
+    # the Kharitonov boxes span many rows: their hulls are taken here, over the whole grid
     y0, x0 = result.nominal_index()
-    lo = _box_hull(coeffs, y0, x0, np.minimum)
-    hi = _box_hull(coeffs, y0, x0, np.maximum)
+    lo = _box_hull(grids["coeffs"], y0, x0, np.minimum)
+    hi = _box_hull(grids["coeffs"], y0, x0, np.maximum)
     result.kharitonov = kharitonov_stable(lo, hi)
     if empirical:
-        result.converged, result.iterations = _empirical(
-            features_name, camera, target, desired_pose, models, uv, depth,
-            gain, max_iter, start_displacement, progress,
-        )  # fmt: skip
+        result.converged, result.iterations = grids["converged"], grids["iterations"]
     return result
 
 
 def _empirical(
-    features_name, camera, target, desired_pose, models, uv, depth, gain, max_iter, start, progress
+    features_name, camera, target, desired_pose, models, uv, depth, gain, max_iter, start
 ):
     """(converged, iterations) grids of the non-linear loop, one batch per nominal xi."""
     from vsgym.controllers import make_features
@@ -810,7 +886,7 @@ def _empirical(
     groups: dict[float, list] = {}
     for cell in flat:
         groups.setdefault(float(getattr(cell[2].camera, "xi", 0.0)), []).append(cell)
-    for done, cells in enumerate(groups.values()):
+    for cells in groups.values():
         ref = cells[0][2].camera  # K of this group's features; each cell's K enters through H
         feats = make_features(features_name, ref, target)
         H = np.stack([ref.K @ np.linalg.inv(m.camera.K) for _, _, m in cells])
@@ -824,6 +900,4 @@ def _empirical(
         idx = tuple(np.array([(iy, ix) for iy, ix, _ in cells]).T)
         converged[idx] = res.converged
         iterations[idx] = res.iterations
-        if progress is not None:
-            progress("servo", done + 1, len(groups))
     return converged, iterations

@@ -25,6 +25,7 @@ from vsgym.cameras import Camera
 from vsgym.controllers import FEATURE_SETS, IBVS, make_features
 from vsgym.freecam import STATUSES, run_servo
 from vsgym.geometry import invert, make_pose, transform_points
+from vsgym.parallel import chunks, run_tasks, spawn_seeds
 from vsgym.targets import Target
 
 __all__ = [
@@ -34,7 +35,12 @@ __all__ = [
     "convergence_study",
     "PAPER_RATES",
     "FAILURE_CAUSES",
+    "RUNS_PER_TASK",
 ]
+
+RUNS_PER_TASK = 100
+"""Runs servoed as one batch in one task: large enough for the batch to pay, small
+enough that 600 runs x 3 feature sets make 18 tasks to share among workers."""
 
 PAPER_RATES: dict[tuple[str, bool], dict[str, float]] = {
     ("square", False): {"sdelta": 1.0, "it": 0.744, "points": 0.621},
@@ -169,6 +175,59 @@ class ConvergenceResult:
         return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class _ServoChunk:
+    """One task of the study: a batch of runs of one feature set (picklable)."""
+
+    features: str
+    model: Camera
+    camera: Camera
+    target: Target
+    uv_star: np.ndarray
+    depth_star: np.ndarray
+    initial: Pose
+    desired: Pose
+    gain: float
+    max_iter: int
+    pixel_noise: float
+    seed: int
+    one_by_one: bool = False
+    label: str = ""
+
+
+def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
+    """(status, iterations) of the chunk's runs."""
+    ctrl = IBVS(
+        make_features(task.features, task.model, task.target),
+        task.uv_star,
+        task.depth_star,
+        gain=task.gain,
+    )
+    servo = dict(
+        max_iter=task.max_iter,
+        pixel_noise=task.pixel_noise,
+        rng=np.random.default_rng(task.seed),
+        record=False,
+    )
+    if not task.one_by_one:
+        res = run_servo(
+            ctrl, task.camera, task.target, task.initial, desired_pose=task.desired, **servo
+        )
+        return res.status, res.iterations
+    parts = [
+        run_servo(
+            ctrl.for_runs([b]),
+            task.camera,
+            task.target,
+            task.initial[b],
+            desired_pose=task.desired[b],
+            **servo,
+        )  # fmt: skip
+        for b in range(len(task.initial))
+    ]
+    return np.concatenate([p.status for p in parts]), np.concatenate([p.iterations for p in parts])
+
+
 def convergence_study(
     target: Target,
     camera: Camera,
@@ -186,6 +245,10 @@ def convergence_study(
     camera_name: str = "",
     progress: bool = False,
     one_by_one: bool = False,
+    runs_per_task: int = RUNS_PER_TASK,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
 ) -> ConvergenceResult:
     """Convergence rates of IBVS with each feature set over the same random pose pairs.
 
@@ -205,9 +268,18 @@ def convergence_study(
             default 3/4 of the camera's horizontal half field of view (19.9 deg for the
             paper's camera), so that the protocol adapts to a wider (fisheye) image.
         camera_name: label of the camera in the result.
-        progress: print one line per feature set as it finishes.
-        one_by_one: servo the runs one at a time instead of as one batch (same
+        progress: show the tasks' progress, then one line per feature set.
+        one_by_one: servo the runs one at a time instead of in batches (same
             results; the reference of the speed benchmark).
+        runs_per_task: runs servoed as one batch, one task (``vsgym.parallel``); the
+            results depend on it only through the pixel noise, drawn per task.
+        backend: ``"local"`` or ``"ray"`` (``vsgym.parallel.run_tasks``); the result
+            does not depend on it, nor on ``workers``.
+        workers: local processes, or CPUs of a local Ray.
+        address: a running Ray cluster (``"auto"``), with backend ``"ray"``.
+
+    Randomness: the pose pairs come from ``SeedSequence(seed)``'s first child; the pixel
+    noise of feature set i, chunk c from ``spawn_seeds(seed, ., key=(1 + i,))[c]``.
     """
     runs = positive_int("runs", runs)
     max_iter = positive_int("max_iter", max_iter)
@@ -217,7 +289,8 @@ def convergence_study(
     focal_error = finite_scalar("focal_error", focal_error)
     if focal_error <= -1:
         raise ValueError(f"focal_error must be > -1, got {focal_error}")
-    seeds = np.random.SeedSequence(seed).spawn(1 + len(features))
+    runs_per_task = positive_int("runs_per_task", runs_per_task)
+    seeds = np.random.SeedSequence(seed).spawn(1)
     t0 = time.perf_counter()
     if max_tilt_deg is None:
         max_tilt_deg = 0.75 * np.rad2deg(camera.fov[0]) / 2
@@ -249,39 +322,55 @@ def convergence_study(
             "focal_error": focal_error if noisy else 0.0,
             "pp_error_px": pp_error if noisy else 0.0,
             "pixel_noise_px": pixel_noise if noisy else 0.0,
+            "runs_per_task": runs_per_task,
             "camera": {k: v for k, v in dataclasses.asdict(camera).items() if k != "zoom"},
         },
     )
-    for name, ss in zip(features, seeds[1:]):
-        ctrl = IBVS(make_features(name, model, target), uv_star, model.depth(X_star), gain=gain)
-        servo = dict(
-            max_iter=max_iter,
-            pixel_noise=pixel_noise if noisy else 0.0,
-            rng=np.random.default_rng(ss),
-            record=False,
-        )
-        if one_by_one:
-            parts = [
-                run_servo(
-                    ctrl.for_runs([b]), camera, target, initial[b], desired_pose=desired[b], **servo
+    # one task per (feature set, chunk of runs); the chunks and the noise seeds depend on
+    # the study only, so every backend and worker count servos the same batches
+    parts = chunks(runs, runs_per_task)
+    tasks = []
+    for i, name in enumerate(features):
+        noise_seeds = spawn_seeds(seed, len(parts), key=(1 + i,))
+        for c, part in enumerate(parts):
+            sel = slice(part.start, part.stop)
+            tasks.append(
+                _ServoChunk(
+                    features=name,
+                    model=model,
+                    camera=camera,
+                    target=target,
+                    uv_star=uv_star[sel],
+                    depth_star=model.depth(X_star[sel]),
+                    initial=initial[sel],
+                    desired=desired[sel],
+                    gain=gain,
+                    max_iter=max_iter,
+                    pixel_noise=pixel_noise if noisy else 0.0,
+                    seed=noise_seeds[c],
+                    one_by_one=one_by_one,
+                    label=f"{name}, runs {part.start}-{part.stop - 1}",
                 )
-                for b in range(runs)
-            ]
-            status = np.concatenate([p.status for p in parts])
-            iterations = np.concatenate([p.iterations for p in parts])
-        else:
-            res = run_servo(ctrl, camera, target, initial, desired_pose=desired, **servo)
-            status, iterations = res.status, res.iterations
+            )
+    outcomes = run_tasks(
+        _servo_chunk,
+        tasks,
+        backend=backend,
+        workers=workers,
+        address=address,
+        desc="convergence",
+        progress=progress,
+    )
+    for i, name in enumerate(features):
+        mine = outcomes[i * len(parts) : (i + 1) * len(parts)]
+        status = np.concatenate([o[0] for o in mine])
+        iterations = np.concatenate([o[1] for o in mine])
         counts = {s: int(np.sum(status == s)) for s in STATUSES}
         result.rates[name] = counts["converged"] / runs
         result.failures[name] = {c: counts[c] for c in FAILURE_CAUSES}
         conv = iterations[status == "converged"]
         result.median_iterations[name] = float(np.median(conv)) if len(conv) else float("nan")
         if progress:
-            print(
-                f"  {name}: {100 * result.rates[name]:.2f} % converged "
-                f"({time.perf_counter() - t0:.1f} s)",
-                flush=True,
-            )
+            print(f"  {name}: {100 * result.rates[name]:.2f} % converged", flush=True)
     result.seconds = time.perf_counter() - t0
     return result

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from vsgym.commands._common import make_camera, nonneg_float, positive_float
+from vsgym.parallel import add_backend_args, backend_options
 
 PINHOLE_DEFAULT = "F = 800 px, u0 = v0 = 400 px, 800x800 (the paper's camera)"
 UNIFIED_DEFAULT = "F = 722.9 px (Tahri's fisheye), u0 = v0 = 400 px, 800x800"
@@ -47,14 +48,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="half-angle (deg) of the random optical-axis cap; default 3/4 of the "
         "camera's half field of view",
     )
+    p.add_argument(
+        "--runs-per-task",
+        type=int,
+        default=None,
+        help="runs servoed as one batch, one parallel task (default 100; the pixel noise "
+        "is drawn per task)",
+    )
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for convergence.png")
+    add_backend_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the study, print the table, write the JSON and the figure."""
-    from vsgym.controllers.studies.convergence import PAPER_RATES, convergence_study
+    from vsgym.controllers.studies.convergence import (
+        PAPER_RATES,
+        RUNS_PER_TASK,
+        convergence_study,
+    )
     from vsgym.io import save_figure, write_json
     from vsgym.targets import get_target
 
@@ -85,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
         max_tilt_deg=args.max_tilt,
         camera_name=label,
         progress=True,
+        runs_per_task=args.runs_per_task or RUNS_PER_TASK,
+        **backend_options(args),
     )
     paper = PAPER_RATES.get((args.target, args.noisy)) if args.camera == "pinhole" else None
     print(result.table(paper))

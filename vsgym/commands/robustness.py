@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from vsgym.commands._common import make_camera, nonneg_float, positive_float
+from vsgym.parallel import add_backend_args, backend_options
 from vsgym.targets import TARGET_NAMES
 
 
@@ -47,13 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="folder for robustness.png")
     p.add_argument("--json", type=Path, default=None, help="write the grids as JSON")
+    add_backend_args(p)
     p.set_defaults(func=_cmd)
-
-
-def _progress(stage: str, done: int, total: int) -> None:
-    if sys.stderr.isatty() or done == total:
-        end = "\n" if done == total else "\r"
-        print(f"  {stage}: {done}/{total}", end=end, file=sys.stderr, flush=True)
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -130,7 +125,8 @@ def _cmd(args: argparse.Namespace) -> int:
         empirical=not args.no_empirical,
         gain=args.gain,
         max_iter=args.max_iter,
-        progress=_progress,
+        progress=True,
+        **backend_options(args),
     )
     uv, depth, _ = goal_image(camera, target)
     mu = sensitivities(make_features(args.controller, camera, target), uv, depth)

@@ -1,0 +1,183 @@
+"""vsgym.parallel: order, retries, seeds in reports, progress, missing Ray, same results
+on every backend (the convergence and robustness studies through the CLI)."""
+
+import argparse
+import builtins
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from vsgym import parallel
+from vsgym.cli import main
+from vsgym.parallel import (
+    TaskError,
+    add_backend_args,
+    backend_options,
+    chunks,
+    run_tasks,
+    spawn_seeds,
+)
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture
+def helpers(monkeypatch):
+    # spawned workers get this sys.path, so they import the helpers too
+    monkeypatch.syspath_prepend(str(HERE))
+    import parallel_helpers
+
+    return parallel_helpers
+
+
+def tasks(n, **extra):
+    return [{"i": i, "n": n, "seed": 10 + i, **extra} for i in range(n)]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_results_in_task_order(helpers, workers):
+    out = run_tasks(helpers.square, tasks(6), workers=workers, progress=False)
+    assert out == [i * i + 10 + i for i in range(6)]
+    assert run_tasks(helpers.square, [], workers=workers) == []
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failed_task_is_reported_with_its_seed_and_retried_once(
+    helpers, workers, tmp_path, capsys
+):
+    out = run_tasks(
+        helpers.fail_once, tasks(4, dir=str(tmp_path), fail=[2]), workers=workers, progress=False
+    )
+    assert out == [0, 1, 2, 3]
+    err = capsys.readouterr().err
+    assert "task 2 (seed 12) failed: RuntimeError: boom in task 2; retrying it once" in err
+    assert err.count("failed") == 1
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_task_failing_twice_raises_with_its_seed(helpers, workers, capsys):
+    with pytest.raises(TaskError, match=r"task 3 \(seed 13\) failed twice.*bad task 3") as exc:
+        run_tasks(helpers.always_fail, tasks(5, bad=3), workers=workers, progress=False)
+    assert exc.value.index == 3 and exc.value.seed == 13
+    assert "retrying it once" in capsys.readouterr().err
+
+
+def test_task_labels_and_attribute_seeds_appear_in_reports(capsys):
+    class Task:
+        seed, label = 7, "runs 0-9"
+
+    def boom(task):
+        raise KeyError("x")
+
+    with pytest.raises(TaskError, match=r"task 0 \(seed 7, runs 0-9\) failed twice"):
+        run_tasks(boom, [Task()], progress=False)
+    assert parallel.task_seed({"seed": 3}) == 3 and parallel.task_seed(object()) is None
+
+
+def test_progress_advances_as_tasks_finish(helpers, capsys):
+    run_tasks(helpers.square, tasks(3), desc="squares", progress=True)
+    err = capsys.readouterr().err
+    assert "squares" in err and "3/3" in err
+    run_tasks(helpers.square, tasks(3), desc="squares", progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_worker_cache_is_reused_and_closed_after_an_in_process_run(helpers):
+    closed = helpers.Resource.closed
+    pids = run_tasks(helpers.cached_pid, tasks(3), progress=False)
+    assert len(set(pids)) == 1 and helpers.Resource.closed == closed + 1
+    assert ("test-resource",) not in parallel._CACHE
+
+
+def test_bad_options_raise_value_errors(helpers):
+    for kwargs, message in [
+        ({"backend": "dask"}, "backend must be one of local, ray, got 'dask'"),
+        ({"workers": 0}, "workers must be a positive integer, got 0"),
+        ({"address": "auto"}, "address 'auto' needs backend 'ray'"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            run_tasks(helpers.square, tasks(1), **kwargs)
+    with pytest.raises(TypeError, match="fn must be callable"):
+        run_tasks(3, tasks(1))
+
+
+def test_missing_ray_gives_an_install_hint(helpers, monkeypatch, capsys):
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.delitem(sys.modules, "ray", raising=False)
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(ImportError, match=r"pip install 'vsgym\[ray\]'"):
+        run_tasks(helpers.square, tasks(2), backend="ray")
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "convergence", "--runs", "4", "--backend", "ray"])
+    assert exc.value.code == 2
+    assert "pip install 'vsgym[ray]'" in capsys.readouterr().err
+
+
+def test_backend_arguments():
+    parser = add_backend_args(argparse.ArgumentParser())
+    args = parser.parse_args([])
+    assert backend_options(args) == {"backend": "local", "workers": 1, "address": None}
+    args = parser.parse_args(["--backend", "ray", "--address", "auto", "--workers", "3"])
+    assert backend_options(args) == {"backend": "ray", "workers": 3, "address": "auto"}
+    for bad in (["--workers", "0"], ["--workers", "two"], ["--backend", "mpi"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args(bad)
+    with pytest.raises(ValueError, match="needs backend 'ray'"):
+        backend_options(parser.parse_args(["--address", "auto"]))
+
+
+def test_chunks_and_seeds_do_not_depend_on_workers():
+    assert chunks(10, 4) == [range(0, 4), range(4, 8), range(8, 10)]
+    assert chunks(0, 4) == []
+    with pytest.raises(ValueError, match="size > 0"):
+        chunks(3, 0)
+    a = spawn_seeds(5, 4, key=(1,))
+    assert a == spawn_seeds(5, 4, key=(1,)) and len(set(a)) == 4
+    assert a != spawn_seeds(5, 4, key=(2,)) and a[:2] == spawn_seeds(5, 2, key=(1,))
+
+
+def without_timing(path):
+    doc = json.loads(Path(path).read_text())
+    doc.pop("seconds", None)
+    doc.pop("wall_time_s", None)
+    return json.dumps(doc, sort_keys=True)
+
+
+BACKENDS = [
+    ["--workers", "1"],
+    ["--backend", "local", "--workers", "2"],
+    ["--backend", "ray", "--workers", "2"],
+]
+
+
+def test_convergence_study_is_identical_on_every_backend(tmp_path):
+    pytest.importorskip("ray")
+    docs = []
+    for k, backend in enumerate(BACKENDS):
+        js = tmp_path / f"c{k}.json"
+        argv = ["study", "convergence", "--target", "square", "--features", "sdelta,points"]
+        argv += ["--runs", "24", "--runs-per-task", "5", "--noisy", "--max-iter", "300"]
+        assert main(argv + ["--seed", "3", "--json", str(js), *backend]) == 0
+        docs.append(without_timing(js))
+    assert docs[0] == docs[1] == docs[2]
+    doc = json.loads(docs[0])
+    assert doc["settings"]["runs_per_task"] == 5 and doc["runs"] == 24
+
+
+def test_robustness_map_is_identical_on_one_and_two_workers(tmp_path):
+    docs = []
+    for k, workers in enumerate(("1", "2")):
+        js = tmp_path / f"r{k}.json"
+        argv = ["study", "robustness", "--controller", "points", "--target", "square"]
+        argv += ["--x", "focal:-0.5:0.5", "--y", "depthdist:-0.2:0.2", "--grid", "9"]
+        assert main(argv + ["--max-iter", "200", "--json", str(js), "--workers", workers]) == 0
+        docs.append(without_timing(js))
+    assert docs[0] == docs[1]
