@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import vsgym.envs  # noqa: F401  (registers the ids)
+from vsgym.parallel import chunks, run_tasks, worker_cache
 
-__all__ = ["EpisodeLog", "EvaluationResult", "evaluate_policy"]
+__all__ = ["EpisodeLog", "EvaluationResult", "evaluate_policy", "EPISODES_PER_TASK"]
 
 
 @dataclass
@@ -37,6 +39,7 @@ class EvaluationResult:
     env_kwargs: dict = field(default_factory=dict)
     seed: int = 0
     seconds: float = 0.0
+    frames: list[np.ndarray] = field(default_factory=list)  # video frames of one episode
 
     @property
     def success_rate(self) -> float:
@@ -75,6 +78,89 @@ class EvaluationResult:
         }
 
 
+EPISODES_PER_TASK = 4
+"""Episodes run as one task (``vsgym.parallel``): each worker reuses one env for all its
+tasks, so a task costs little more than its episodes and small tasks balance well."""
+
+
+@dataclass(frozen=True)
+class _EpisodeChunk:
+    """One task of ``evaluate_policy``: episodes ``first .. first + count - 1`` (picklable)."""
+
+    env_id: str
+    env_kwargs: dict
+    policy: Any
+    seed: int  # the seed of the first episode; episode k is reset with seed + k
+    first: int
+    count: int
+    frames_of: int | None = None
+    label: str = ""
+
+
+def _cached_env(env_id: str, env_kwargs: dict) -> gym.Env:
+    """This worker's env of ``env_id`` with ``env_kwargs``, made once (``worker_cache``).
+
+    Reuse is safe: every episode starts with ``reset(seed=...)``, which redraws the
+    whole start state, as in the sequential loop that always used one env.
+    """
+    key = ("vsgym.envs.evaluation", env_id, repr(sorted(env_kwargs.items())))
+    return worker_cache(key, lambda: gym.make(env_id, **env_kwargs))
+
+
+def _run_episodes(
+    env: gym.Env,
+    policy,
+    seed: int,
+    episodes: Sequence[int],
+    on_frame: Callable[[gym.Env, int], None] | None = None,
+) -> list[EpisodeLog]:
+    """Episodes ``k`` of ``episodes`` reset with ``seed + k``, ``on_frame(env, k)`` per frame."""
+    logs = []
+    for k in episodes:
+        obs, info = env.reset(seed=seed + k)
+        policy.reset(env)
+        model = env.unwrapped.nominal_model
+        trace = [info]
+        if on_frame:
+            on_frame(env, k)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(policy(obs))
+            trace.append(info)
+            if on_frame:
+                on_frame(env, k)
+            done = term or trunc
+        logs.append(
+            EpisodeLog(
+                seed=seed + k,
+                success=bool(info["is_success"]),
+                end_reason=info["end_reason"],
+                steps=len(trace) - 1,
+                pose_errors=np.array([[i["pose_error_m"], i["rotation_error_deg"]] for i in trace]),
+                uv=np.array([i["uv"] for i in trace]),
+                uv_star=model.uv_star,
+                focal=np.array([i["focal"] for i in trace]),
+            )
+        )
+    return logs
+
+
+def _episode_chunk(task: _EpisodeChunk) -> tuple[list[EpisodeLog], list[np.ndarray]]:
+    """The task's episode logs, and the video frames of episode ``frames_of`` if it has it."""
+    env = _cached_env(task.env_id, task.env_kwargs)
+    frames: list[np.ndarray] = []
+    on_frame = None
+    if task.frames_of is not None:
+        from vsgym.envs.video import grab_frame
+
+        def on_frame(env, k):
+            if k == task.frames_of:
+                frames.append(grab_frame(env))
+
+    episodes = range(task.first, task.first + task.count)
+    return _run_episodes(env, task.policy, task.seed, episodes, on_frame), frames
+
+
 def evaluate_policy(
     env_id: str,
     policy,
@@ -84,54 +170,80 @@ def evaluate_policy(
     env_kwargs: dict | None = None,
     progress: bool = False,
     on_frame: Callable[[gym.Env, int], None] | None = None,
+    frames_of: int | None = None,
+    episodes_per_task: int = EPISODES_PER_TASK,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
 ) -> EvaluationResult:
     """Run ``policy`` (``reset(env)``, ``__call__(obs)``) for ``episodes`` seeded episodes.
 
-    Episode k is reset with seed ``seed + k``. ``on_frame(env, k)`` is called after every
-    reset and step (e.g. to grab video frames).
+    Episode k is reset with seed ``seed + k``, whatever the backend, so the result is the
+    same on one worker, on a pool and on Ray.
+
+    Args:
+        env_id: a registered env id.
+        policy: a picklable policy object (each task gets its own copy).
+        episodes: number of episodes.
+        seed: the seed of episode 0.
+        env_kwargs: arguments of ``gym.make``.
+        progress: show a progress bar.
+        on_frame: ``on_frame(env, k)`` after every reset and step (e.g. to grab video
+            frames); runs the episodes here, in this process, so only with one local worker.
+        frames_of: an episode whose video frames (``vsgym.envs.video.grab_frame``) go to
+            ``result.frames``, on any backend.
+        episodes_per_task: episodes of one task.
+        backend: ``"local"`` or ``"ray"`` (``vsgym.parallel.run_tasks``); the result
+            does not depend on it, nor on ``workers``.
+        workers: local processes, or CPUs of a local Ray.
+        address: a running Ray cluster (``"auto"``), with backend ``"ray"``.
     """
     import time
 
     env_kwargs = dict(env_kwargs or {})
-    env = gym.make(env_id, **env_kwargs)
     name = getattr(policy, "name", type(policy).__name__)
     result = EvaluationResult(env_id, name, env_kwargs=env_kwargs, seed=seed)
     t0 = time.perf_counter()
-    iterator = range(episodes)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc=f"{env_id} {name}", unit="episode")
-    try:
-        for k in iterator:
-            obs, info = env.reset(seed=seed + k)
-            policy.reset(env)
-            model = env.unwrapped.nominal_model
-            trace = [info]
-            if on_frame:
-                on_frame(env, k)
-            done = False
-            while not done:
-                obs, _, term, trunc, info = env.step(policy(obs))
-                trace.append(info)
-                if on_frame:
-                    on_frame(env, k)
-                done = term or trunc
-            result.episodes.append(
-                EpisodeLog(
-                    seed=seed + k,
-                    success=bool(info["is_success"]),
-                    end_reason=info["end_reason"],
-                    steps=len(trace) - 1,
-                    pose_errors=np.array(
-                        [[i["pose_error_m"], i["rotation_error_deg"]] for i in trace]
-                    ),
-                    uv=np.array([i["uv"] for i in trace]),
-                    uv_star=model.uv_star,
-                    focal=np.array([i["focal"] for i in trace]),
-                )
+    if on_frame is not None:
+        if backend != "local" or workers != 1:
+            raise ValueError(
+                "on_frame runs in this process: it needs backend 'local' with workers=1, "
+                f"got backend {backend!r} with workers={workers}; use frames_of instead"
             )
-    finally:
-        env.close()
+        env = gym.make(env_id, **env_kwargs)
+        try:
+            result.episodes = _run_episodes(env, policy, seed, range(episodes), on_frame)
+        finally:
+            env.close()
+        result.seconds = time.perf_counter() - t0
+        return result
+    if frames_of is not None and not 0 <= frames_of < episodes:
+        raise ValueError(f"frames_of must be an episode in [0, {episodes}), got {frames_of}")
+    tasks = [
+        _EpisodeChunk(
+            env_id,
+            env_kwargs,
+            policy,
+            seed,
+            part.start,
+            len(part),
+            frames_of if frames_of in part else None,
+            label=f"episodes {part.start}-{part.stop - 1}",
+        )  # fmt: skip
+        for part in chunks(episodes, episodes_per_task)
+    ]
+    desc = f"{env_id} {name}"
+    parts = run_tasks(
+        _episode_chunk,
+        tasks,
+        backend=backend,
+        workers=workers,
+        address=address,
+        desc=desc,
+        progress=progress,
+    )
+    for logs, frames in parts:
+        result.episodes.extend(logs)
+        result.frames.extend(frames)
     result.seconds = time.perf_counter() - t0
     return result

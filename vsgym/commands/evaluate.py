@@ -6,16 +6,23 @@ import argparse
 import ast
 from pathlib import Path
 
+from vsgym.parallel import add_backend_args, backend_options
+
+
+def _literal(text: str) -> object:
+    """A Python literal (number, string, bool, tuple, list), else the text itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
 
 def _kv(text: str) -> tuple[str, object]:
     """KEY=VALUE with VALUE a Python literal (number, string, bool, tuple), else a string."""
     if "=" not in text:
         raise argparse.ArgumentTypeError(f"--env-kwargs takes KEY=VALUE items, got {text!r}")
     key, value = text.split("=", 1)
-    try:
-        return key, ast.literal_eval(value)
-    except (ValueError, SyntaxError):
-        return key, value
+    return key, _literal(value)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,13 +45,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--video", type=Path, default=None, help="video of the first episode (.mp4/.gif)"
     )
+    p.add_argument(
+        "--episodes-per-task",
+        type=int,
+        default=None,
+        help="episodes of one parallel task (default 4; results do not depend on it)",
+    )
+    add_backend_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
     from vsgym.envs import ENV_IDS
-    from vsgym.envs.evaluation import evaluate_policy
+    from vsgym.envs.evaluation import EPISODES_PER_TASK, evaluate_policy
     from vsgym.envs.policies import AnalyticPolicy
     from vsgym.io import write_json
 
@@ -54,15 +68,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes must be > 0, got {args.episodes}")
     policy = AnalyticPolicy(args.controller, gain=args.gain)
     env_kwargs = dict(args.env_kwargs)
-    frames: list = []
-    on_frame = None
-    if args.video is not None:
-        from vsgym.envs.video import grab_frame
-
-        def on_frame(env, episode):
-            if episode == 0:  # the video shows the first episode
-                frames.append(grab_frame(env))
-
+    if args.episodes_per_task is not None and args.episodes_per_task <= 0:
+        raise ValueError(f"--episodes-per-task must be > 0, got {args.episodes_per_task}")
     result = evaluate_policy(
         args.env,
         policy,
@@ -70,7 +77,9 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         env_kwargs=env_kwargs,
         progress=True,
-        on_frame=on_frame,
+        frames_of=0 if args.video is not None else None,  # the video shows episode 0
+        episodes_per_task=args.episodes_per_task or EPISODES_PER_TASK,
+        **backend_options(args),
     )
     summary = result.summary()
     print(
@@ -106,5 +115,5 @@ def run(args: argparse.Namespace) -> int:
     if args.video is not None:
         from vsgym.envs.video import write_video
 
-        print(f"  video: {write_video(args.video, frames, fps=30)}")
+        print(f"  video: {write_video(args.video, result.frames, fps=30)}")
     return 0

@@ -1,0 +1,56 @@
+"""`vsgym evaluate` on every backend: the same episodes, the same JSON."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vsgym.cli import main
+from vsgym.envs.evaluation import evaluate_policy
+from vsgym.envs.policies import AnalyticPolicy
+
+ENV = "vsgym/PinholeServo-v0"
+CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 60}
+
+
+def without_timing(path):
+    doc = json.loads(path.read_text())
+    doc.pop("seconds")
+    return json.dumps(doc, sort_keys=True)
+
+
+def test_evaluate_json_is_identical_on_every_backend(tmp_path):
+    pytest.importorskip("ray")
+    base = ["evaluate", "--env", ENV, "--controller", "sdelta", "--episodes", "5", "--seed", "7"]
+    base += ["--episodes-per-task", "2", "--env-kwargs"] + [f"{k}={v}" for k, v in CHEAP.items()]
+    docs = []
+    for k, backend in enumerate(
+        [["--workers", "1"], ["--workers", "2"], ["--backend", "ray", "--workers", "2"]]
+    ):
+        js = tmp_path / f"e{k}.json"
+        assert main(base + ["--json", str(js), *backend]) == 0
+        docs.append(without_timing(js))
+    assert docs[0] == docs[1] == docs[2]
+    assert json.loads(docs[0])["episodes"] == 5
+
+
+def test_chunked_episodes_equal_one_env_in_sequence():
+    policy = AnalyticPolicy("points")
+    frames = []
+    seq = evaluate_policy(
+        ENV, policy, 3, seed=2, env_kwargs=CHEAP, on_frame=lambda env, k: frames.append(k)
+    )
+    par = evaluate_policy(
+        ENV, policy, 3, seed=2, env_kwargs=CHEAP, episodes_per_task=1, workers=2, frames_of=1
+    )
+    assert [e.seed for e in par.episodes] == [2, 3, 4]
+    for a, b in zip(seq.episodes, par.episodes):
+        assert a.steps == b.steps and a.end_reason == b.end_reason
+        np.testing.assert_array_equal(a.uv, b.uv)
+        np.testing.assert_array_equal(a.pose_errors, b.pose_errors)
+    assert len(par.frames) == frames.count(1) == par.episodes[1].steps + 1
+    assert par.frames[0].ndim == 3 and seq.frames == []
+    with pytest.raises(ValueError, match="on_frame runs in this process"):
+        evaluate_policy(ENV, policy, 1, on_frame=lambda env, k: None, workers=2)
+    with pytest.raises(ValueError, match="frames_of must be an episode"):
+        evaluate_policy(ENV, policy, 2, frames_of=2)
