@@ -29,6 +29,7 @@ __all__ = [
     "hyperparams_file",
     "config_to_dict",
     "model_kwargs",
+    "apply_overrides",
 ]
 
 Algo = Literal["ppo", "sac"]
@@ -332,3 +333,33 @@ def model_kwargs(config: Any) -> dict[str, Any]:
         out[f.name] = v
     out["policy_kwargs"] = config.policy_kwargs.to_sb3()
     return out
+
+
+def apply_overrides(config: Any, algo: str, overrides: Mapping[str, Any]) -> Any:
+    """``config`` with some hyperparameters replaced, checked like a file's entry.
+
+    Args:
+        config: a typed config (``PPOConfig``, ``SACConfig``).
+        algo: its algorithm.
+        overrides: names of hyperparameters to values; a dotted name
+            (``policy_kwargs.net_arch``, ``env_kwargs.difficulty``) sets one entry of a
+            nested mapping.
+
+    Raises:
+        ValueError: an unknown name or a value of the wrong type, naming it.
+    """
+    values = config_to_dict(config)
+    for key, value in overrides.items():
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"hyperparameter names must be non-empty strings, got {key!r}")
+        head, _, rest = key.partition(".")
+        if not rest:
+            values[head] = value
+            continue
+        if not isinstance(values.get(head), Mapping):
+            raise ValueError(
+                f"{key!r}: {head!r} is not a mapping of the {algo} config; dotted names "
+                "go into policy_kwargs or env_kwargs"
+            )
+        values[head] = {**values[head], rest: value}
+    return make_config(algo, values, where="overrides")

@@ -37,7 +37,14 @@ from pathlib import Path
 from typing import Any
 
 from vsgym.io import _atomic, write_json
-from vsgym.training.config import ALGOS, config_to_dict, load_hyperparams, make_config, model_kwargs
+from vsgym.training.config import (
+    ALGOS,
+    apply_overrides,
+    config_to_dict,
+    load_hyperparams,
+    make_config,
+    model_kwargs,
+)
 
 __all__ = [
     "EVAL_SEED",
@@ -269,6 +276,8 @@ def train(
     args: Mapping[str, Any] | None = None,
     command: str | None = None,
     callbacks: Sequence[Any] = (),
+    overrides: Mapping[str, Any] | None = None,
+    run_dir: str | os.PathLike | None = None,
 ) -> TrainResult:
     """Train (or resume) an SB3 agent on a vsgym env.
 
@@ -294,6 +303,11 @@ def train(
         args: the parsed arguments to save as ``args.yml`` (default: this call's).
         command: the command line to append to ``command.txt`` (default: ``sys.argv``).
         callbacks: more SB3 callbacks.
+        overrides: hyperparameters on top of the file's entry, checked like it
+            (``{"learning_rate": 1e-3, "policy_kwargs.net_arch": [32, 32]}``: a dotted
+            key sets one entry of a nested mapping); a new run only.
+        run_dir: the folder of a new run (must not exist yet), instead of the next
+            ``<log_folder>/<algo>/<env-name>_<n>`` (``vsgym sweep`` names its runs).
 
     Returns:
         The run folder, the model and its step counter.
@@ -338,6 +352,8 @@ def train(
             "resume": resume if isinstance(resume, bool) else str(resume),
         }
     command = command if command is not None else shlex.join(sys.argv)
+    if resume and (overrides or run_dir is not None):
+        raise ValueError("overrides and run_dir are for a new run, not with resume")
 
     if resume:
         run_dir = latest_run_dir(log_folder, algo, env_id) if resume is True else Path(resume)
@@ -385,17 +401,23 @@ def train(
     else:
         seed = 0 if seed is None else seed
         config = load_hyperparams(algo, env_id, hyperparams)
-        overrides: dict[str, Any] = {}
+        given: dict[str, Any] = {}
         if timesteps is not None:
-            overrides["n_timesteps"] = timesteps
+            given["n_timesteps"] = timesteps
         if n_envs is not None:
-            overrides["n_envs"] = n_envs
+            given["n_envs"] = n_envs
         if env_kwargs:
-            overrides["env_kwargs"] = {**config.env_kwargs, **env_kwargs}
-        config = dataclasses.replace(config, **overrides)
-        runs = _runs(log_folder, algo, env_id)
-        number = runs[-1][0] + 1 if runs else 1
-        run_dir = log_folder / algo / f"{run_dir_name(env_id)}_{number}"
+            given["env_kwargs"] = {**config.env_kwargs, **env_kwargs}
+        config = dataclasses.replace(config, **given)
+        if overrides:
+            config = apply_overrides(config, algo, overrides)
+        if run_dir is None:
+            runs = _runs(log_folder, algo, env_id)
+            number = runs[-1][0] + 1 if runs else 1
+            run_dir = log_folder / algo / f"{run_dir_name(env_id)}_{number}"
+        run_dir = Path(run_dir)
+        if run_dir.exists():
+            raise ValueError(f"run folder {str(run_dir)!r} exists already")
         n_resume = 0
         ckpt = None
 

@@ -23,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "vsgym.commands.servo",
     "vsgym.commands.evaluate",
     "vsgym.commands.train",
+    "vsgym.commands.sweep",
 )
 STUDIES: tuple[str, ...] = ("vsgym.commands.convergence", "vsgym.commands.robustness")
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)

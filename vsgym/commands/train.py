@@ -10,6 +10,23 @@ from pathlib import Path
 from vsgym.commands.evaluate import _kv
 
 
+def add_run_args(p: argparse.ArgumentParser) -> None:
+    """The arguments of a training run shared by ``vsgym train`` and ``vsgym sweep``."""
+    p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
+    p.add_argument("--algo", required=True, help="ppo or sac")
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="total env steps (default: the config's)"
+    )
+    p.add_argument("--log-folder", type=Path, default=Path("logs"))
+    p.add_argument(
+        "--hyperparams", type=Path, default=None, help="a yml file instead of the packaged one"
+    )
+    p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
+    p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument("--save-freq", type=int, default=10_000, help="env steps between checkpoints")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` sub-command."""
     p = sub.add_parser(
@@ -22,21 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "model.zip. --resume continues the latest run from its last checkpoint. Needs the "
         "[train] extra.",
     )
-    p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
-    p.add_argument("--algo", required=True, help="ppo or sac")
-    p.add_argument(
-        "--timesteps", type=int, default=None, help="total env steps (default: the config's)"
-    )
+    add_run_args(p)
     p.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: config)")
-    p.add_argument("--log-folder", type=Path, default=Path("logs"))
-    p.add_argument(
-        "--hyperparams", type=Path, default=None, help="a yml file instead of the packaged one"
-    )
-    p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
-    p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
-    p.add_argument("--save-freq", type=int, default=10_000, help="env steps between checkpoints")
     p.add_argument(
         "--resume",
         nargs="?",
