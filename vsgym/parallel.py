@@ -245,6 +245,8 @@ def run_tasks(
     tasks = list(tasks)
     if not tasks:
         return []
+    if backend == "ray" or workers > 1:
+        _check_picklable(fn)
     if backend == "ray":
         ray = _import_ray()  # before the bar: a missing Ray fails at once
         bar = _Progress(len(tasks), desc, progress)
@@ -259,6 +261,19 @@ def run_tasks(
         return _run_pool(fn, tasks, min(workers, len(tasks)), bar)
     finally:
         bar.close()
+
+
+def _check_picklable(fn: Callable[[Any], Any]) -> None:
+    """Workers import ``fn`` by name: refuse a lambda or a nested function at once."""
+    import pickle
+
+    try:
+        pickle.dumps(fn)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        raise TypeError(
+            f"fn must be a top-level function of an importable module to run in workers, "
+            f"got {getattr(fn, '__qualname__', fn)!r}"
+        ) from exc
 
 
 def _run_inline(fn: Callable[[Any], R], tasks: list[Any], bar: _Progress) -> list[R]:
@@ -317,6 +332,11 @@ def _run_pool(fn: Callable[[Any], R], tasks: list[Any], workers: int, bar: _Prog
                     submit(i, 1)
                     continue
                 bar.update()
+    except BaseException:
+        # a task failed twice or Ctrl-C: the other results are not wanted, stop the workers
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         for name, value in saved.items():

@@ -101,6 +101,9 @@ def test_bad_options_raise_value_errors(helpers):
             run_tasks(helpers.square, tasks(1), **kwargs)
     with pytest.raises(TypeError, match="fn must be callable"):
         run_tasks(3, tasks(1))
+    with pytest.raises(TypeError, match="top-level function of an importable module"):
+        run_tasks(lambda t: t, tasks(2), workers=2)
+    assert run_tasks(lambda t: t["i"], tasks(2), progress=False) == [0, 1]  # in-process: fine
 
 
 def test_missing_ray_gives_an_install_hint(helpers, monkeypatch, capsys):
