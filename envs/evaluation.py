@@ -78,7 +78,7 @@ class EvaluationResult:
         }
 
 
-EPISODES_PER_TASK = 4
+EPISODES_PER_TASK = 2
 """Episodes run as one task (``vsgym.parallel``): each worker reuses one env for all its
 tasks, so a task costs little more than its episodes and small tasks balance well."""
 

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--episodes-per-task",
         type=int,
         default=None,
-        help="episodes of one parallel task (default 4; results do not depend on it)",
+        help="episodes of one parallel task (default 2; results do not depend on it)",
     )
     add_backend_args(p)
     p.set_defaults(func=run)
