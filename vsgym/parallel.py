@@ -11,8 +11,9 @@ the number of workers, so a result is the same on one worker, on a pool and on R
 Backends:
 
 - ``local`` with ``workers=1``: in this process, one task after the other (no pool).
-- ``local`` with ``workers=N``: a pool of N processes started with ``spawn`` (a
-  PyBullet client does not survive ``fork``), each with one BLAS/OpenMP thread.
+- ``local`` with ``workers=N``: this process and N - 1 processes started with
+  ``spawn`` (a PyBullet client does not survive ``fork``), each with one BLAS/OpenMP
+  thread, taking tasks from one queue.
 - ``ray``: tasks of one CPU each on the cluster at ``address`` (``"auto"``: the one
   ``ray start --head`` started on this machine), or on a local Ray of ``workers`` CPUs
   when no address is given. Ray is imported only then (the ``[ray]`` extra).
@@ -221,10 +222,10 @@ def run_tasks(
         fn: a top-level (picklable, importable) function of one task.
         tasks: picklable task objects, each carrying its seed (``.seed`` or ``"seed"``)
             and optionally a ``label`` used in the failure reports.
-        backend: ``"local"`` (in-process when ``workers`` is 1, else a spawn process
-            pool) or ``"ray"``.
-        workers: processes of the local pool, or CPUs of a local Ray (ignored with an
-            ``address``: the cluster's CPUs decide).
+        backend: ``"local"`` (in-process when ``workers`` is 1, else this process and
+            ``workers - 1`` spawned ones) or ``"ray"``.
+        workers: processes of the local pool (this one included), or CPUs of a local
+            Ray (ignored with an ``address``: the cluster's CPUs decide).
         address: a running Ray cluster (``"auto"``, ``"HOST:PORT"``, ``"ray://..."``);
             default a local Ray of ``workers`` CPUs. An already initialised Ray is used
             as it is.
@@ -294,51 +295,80 @@ def _run_inline(fn: Callable[[Any], R], tasks: list[Any], bar: _Progress) -> lis
 
 
 def _run_pool(fn: Callable[[Any], R], tasks: list[Any], workers: int, bar: _Progress) -> list[R]:
+    """N workers: this process and N - 1 spawned ones, fed from one queue of tasks.
+
+    This process works too: its imports are done and it has no start-up to pay, so a
+    pool of N starts N - 1 processes. The children are kept two tasks ahead; this
+    process takes the next task whenever it is free.
+    """
     import multiprocessing
+    from collections import deque
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    # one thread per worker process: N workers on N cores, no oversubscription. The
+    children = workers - 1
+    # one thread per child process: N workers on N cores, no oversubscription. The
     # children read the environment when they start, so it stays set while the pool lives.
     saved = {name: os.environ.get(name) for name in _THREAD_VARS}
     for name in _THREAD_VARS:
         os.environ.setdefault(name, "1")
     results: list[Any] = [None] * len(tasks)
+    attempts = [0] * len(tasks)
+    todo = deque(range(len(tasks)))
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(workers, mp_context=context)
-    pending: dict[Any, tuple[int, int]] = {}
+    pool = ProcessPoolExecutor(children, mp_context=context)
+    pending: dict[Any, int] = {}
+    before = set(_CACHE)
 
-    def submit(i: int, attempt: int) -> None:
+    def failed(i: int, exc: BaseException) -> None:
+        _failed(bar, i, tasks[i], exc, attempts[i])  # raises after the retry
+        attempts[i] += 1
+        todo.appendleft(i)
+
+    def top_up() -> None:
         nonlocal pool
-        try:
-            future = pool.submit(_call, fn, tasks[i])
-        except BrokenProcessPool:  # a worker died (segfault, OOM): go on with a new pool
-            pool.shutdown(wait=False, cancel_futures=True)
-            pool = ProcessPoolExecutor(workers, mp_context=context)
-            future = pool.submit(_call, fn, tasks[i])
-        pending[future] = (i, attempt)
+        while todo and len(pending) < 2 * children:
+            i = todo.popleft()
+            try:
+                future = pool.submit(_call, fn, tasks[i])
+            except BrokenProcessPool:  # a child died (segfault, OOM): go on with a new pool
+                pool.shutdown(wait=False, cancel_futures=True)
+                pool = ProcessPoolExecutor(children, mp_context=context)
+                future = pool.submit(_call, fn, tasks[i])
+            pending[future] = i
+
+    def collect(timeout: float | None) -> None:
+        finished, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+        for future in finished:
+            i = pending.pop(future)
+            try:
+                results[i] = future.result()
+            except Exception as exc:  # noqa: BLE001  (reported with its seed, retried)
+                failed(i, exc)
+                continue
+            bar.update()
 
     try:
-        for i in range(len(tasks)):
-            submit(i, 0)
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                i, attempt = pending.pop(future)
+        while todo or pending:
+            top_up()
+            if todo:  # this process's own next task
+                i = todo.popleft()
                 try:
-                    results[i] = future.result()
+                    results[i] = _call(fn, tasks[i])
+                    bar.update()
                 except Exception as exc:  # noqa: BLE001  (reported with its seed, retried)
-                    _failed(bar, i, tasks[i], exc, attempt)
-                    submit(i, 1)
-                    continue
-                bar.update()
+                    failed(i, exc)
+                collect(timeout=0)
+            else:
+                collect(timeout=None)
     except BaseException:
-        # a task failed twice or Ctrl-C: the other results are not wanted, stop the workers
+        # a task failed twice or Ctrl-C: the other results are not wanted, stop the children
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             process.terminate()
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        _drop_cache(keep=before)  # what this process cached goes with the call
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
