@@ -295,15 +295,18 @@ def _run_inline(fn: Callable[[Any], R], tasks: list[Any], bar: _Progress) -> lis
 
 
 def _run_pool(fn: Callable[[Any], R], tasks: list[Any], workers: int, bar: _Progress) -> list[R]:
-    """N workers: this process and N - 1 spawned ones, fed from one queue of tasks.
+    """N workers: this process and N - 1 spawned ones, all fed from one queue of tasks.
 
     This process works too: its imports are done and it has no start-up to pay, so a
-    pool of N starts N - 1 processes. The children are kept two tasks ahead; this
-    process takes the next task whenever it is free.
+    pool of N starts N - 1 processes. A feeder thread hands a child its next task the
+    moment it returns one (no task waits in a child's queue, so the run ends within one
+    task on every worker); this process takes the next task whenever it is free.
     """
     import multiprocessing
+    import queue
+    import threading
     from collections import deque
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     children = workers - 1
@@ -315,59 +318,100 @@ def _run_pool(fn: Callable[[Any], R], tasks: list[Any], workers: int, bar: _Prog
     results: list[Any] = [None] * len(tasks)
     attempts = [0] * len(tasks)
     todo = deque(range(len(tasks)))
+    state = {"remaining": len(tasks), "in_children": 0, "error": None}
+    lock = threading.Lock()
+    progressed = threading.Event()
+    returned: queue.SimpleQueue = queue.SimpleQueue()
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(children, mp_context=context)
-    pending: dict[Any, int] = {}
+    pools = [ProcessPoolExecutor(children, mp_context=context)]
     before = set(_CACHE)
 
-    def failed(i: int, exc: BaseException) -> None:
-        _failed(bar, i, tasks[i], exc, attempts[i])  # raises after the retry
-        attempts[i] += 1
-        todo.appendleft(i)
-
-    def top_up() -> None:
-        nonlocal pool
-        while todo and len(pending) < 2 * children:
-            i = todo.popleft()
-            try:
-                future = pool.submit(_call, fn, tasks[i])
-            except BrokenProcessPool:  # a child died (segfault, OOM): go on with a new pool
-                pool.shutdown(wait=False, cancel_futures=True)
-                pool = ProcessPoolExecutor(children, mp_context=context)
-                future = pool.submit(_call, fn, tasks[i])
-            pending[future] = i
-
-    def collect(timeout: float | None) -> None:
-        finished, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-        for future in finished:
-            i = pending.pop(future)
-            try:
-                results[i] = future.result()
-            except Exception as exc:  # noqa: BLE001  (reported with its seed, retried)
-                failed(i, exc)
-                continue
+    def done(i: int, result: Any) -> None:
+        with lock:
+            results[i] = result
+            state["remaining"] -= 1
             bar.update()
+        progressed.set()
 
-    try:
-        while todo or pending:
-            top_up()
-            if todo:  # this process's own next task
+    def failed(i: int, exc: BaseException) -> None:
+        with lock:
+            attempt = attempts[i]
+            attempts[i] += 1
+            _failed(bar, i, tasks[i], exc, attempt)  # raises after the retry
+            todo.appendleft(i)
+        progressed.set()
+
+    def feed() -> None:
+        """Give every idle child a task."""
+        while True:
+            with lock:
+                if not todo or state["in_children"] >= children or state["error"]:
+                    return
                 i = todo.popleft()
+                state["in_children"] += 1
+            try:
+                future = pools[-1].submit(_call, fn, tasks[i])
+            except BrokenProcessPool:  # a child died (segfault, OOM): go on with a new pool
+                pools[-1].shutdown(wait=False, cancel_futures=True)
+                pools.append(ProcessPoolExecutor(children, mp_context=context))
+                future = pools[-1].submit(_call, fn, tasks[i])
+            future.add_done_callback(lambda f, i=i: returned.put((i, f)))
+
+    def feeder() -> None:
+        while True:
+            item = returned.get()
+            if item is None:
+                return
+            i, future = item
+            with lock:
+                state["in_children"] -= 1
+            try:
                 try:
-                    results[i] = _call(fn, tasks[i])
-                    bar.update()
+                    result = future.result()
                 except Exception as exc:  # noqa: BLE001  (reported with its seed, retried)
                     failed(i, exc)
-                collect(timeout=0)
+                else:
+                    done(i, result)
+                feed()
+            except BaseException as exc:  # noqa: BLE001  (handed to the main thread)
+                with lock:
+                    state["error"] = exc
+                progressed.set()
+
+    thread = threading.Thread(target=feeder, name="vsgym-pool-feeder", daemon=True)
+    thread.start()
+    try:
+        feed()
+        while True:
+            with lock:
+                if state["error"] is not None:
+                    raise state["error"]
+                if state["remaining"] == 0:
+                    break
+                i = todo.popleft() if todo else None
+                progressed.clear()
+            if i is None:  # everything is running in the children: wait for one
+                progressed.wait(timeout=1.0)
+                continue
+            try:
+                result = _call(fn, tasks[i])  # this process's own task
+            except Exception as exc:  # noqa: BLE001  (reported with its seed, retried)
+                failed(i, exc)
             else:
-                collect(timeout=None)
+                done(i, result)
     except BaseException:
         # a task failed twice or Ctrl-C: the other results are not wanted, stop the children
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.terminate()
+        with lock:
+            state["error"] = state["error"] or RuntimeError("stopped")
+        for pool in pools:
+            for process in list((getattr(pool, "_processes", None) or {}).values()):
+                process.terminate()
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for pool in pools:
+            pool.shutdown(wait=True, cancel_futures=True)
+        returned.put(None)
+        thread.join()
         _drop_cache(keep=before)  # what this process cached goes with the call
         for name, value in saved.items():
             if value is None:
