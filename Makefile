@@ -42,13 +42,14 @@ test: $(VENV)/.dev lint
 # Benchmarks run in their own environment, with panda-gym as the reference.
 .venv-bench/.ok: pyproject.toml
 	$(PYTHON) -m venv .venv-bench
-	.venv-bench/bin/python -m pip --disable-pip-version-check install -q -e '.[envs]' panda-gym==3.0.7
+	.venv-bench/bin/python -m pip --disable-pip-version-check install -q -e '.[envs,ray]' panda-gym==3.0.7
 	touch $@
 
 bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_freecam.py
 	.venv-bench/bin/python benchmarks/bench_convergence.py
 	.venv-bench/bin/python benchmarks/bench_envs.py
+	.venv-bench/bin/python benchmarks/bench_parallel.py
 
 # The README's figures, regenerated from the commands that produce them.
 figures: $(VENV)/.envs

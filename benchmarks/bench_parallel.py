@@ -25,10 +25,27 @@ import os
 import time
 
 
+def _cpu() -> tuple[float, float]:
+    """CPU seconds of this process and of its reaped children (the pool's workers)."""
+    import resource
+
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
+
+
 def _timed(fn):
     t0 = time.perf_counter()
     out = fn()
     return time.perf_counter() - t0, out
+
+
+def _cpu_timed(fn):
+    """(wall, CPU of this process, CPU of the children) of fn()."""
+    c0 = _cpu()
+    wall, out = _timed(fn)
+    c1 = _cpu()
+    return wall, c1[0] - c0[0], c1[1] - c0[1], out
 
 
 def _spin(n: int) -> float:
@@ -76,13 +93,18 @@ def bench_evaluate(episodes: int, repeats: int) -> dict:
 
     rows: dict[str, list[float]] = {"local-1": [], "local-2": [], "ray-2": [], "ray-2-up": []}
     results = {}
+    cpu: dict[str, list] = {"local-1": [], "local-2": []}
     for _ in range(repeats):  # interleaved, so a change of load hits every variant alike
         for name, backend in (
             ("local-1", {"workers": 1}),
             ("local-2", {"workers": 2}),
             ("ray-2", {"backend": "ray", "workers": 2}),
         ):
-            seconds, results[name] = _timed(lambda b=backend: run(**b))
+            if name in cpu:
+                seconds, mine, kids, results[name] = _cpu_timed(lambda b=backend: run(**b))
+                cpu[name].append((mine, kids))
+            else:
+                seconds, results[name] = _timed(lambda b=backend: run(**b))
             rows[name].append(seconds)
         ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
         try:
@@ -92,8 +114,16 @@ def bench_evaluate(episodes: int, repeats: int) -> dict:
             ray.shutdown()
     same = all(r == results["local-1"] for r in results.values())
     best = {k: min(v) for k, v in rows.items()}
+    # On a loaded machine the wall clock says little; the CPU seconds of each worker do:
+    # on an idle machine the run lasts about as long as its busiest worker's CPU time
+    # (this process and its one child here), so this ratio estimates the idle speed-up.
+    one = min(m for m, _ in cpu["local-1"])
+    two = min(max(m, k) for m, k in cpu["local-2"])
     return {
         "work": f"vsgym evaluate PinholeServo-v0 sdelta detected, {episodes} episodes",
+        "cpu_seconds_local_1": one,
+        "cpu_seconds_local_2_per_worker": cpu["local-2"],
+        "idle_speedup_estimate_local_2": one / two,
         "success_rate": results["local-1"]["success_rate"],
         "seconds": rows,
         "best_seconds": best,
@@ -151,6 +181,12 @@ def main() -> None:
         print(f"{r['work']} (identical results: {r['identical_results']})")
         for name, seconds in r["best_seconds"].items():
             print(f"  {name:9s} {seconds:7.1f} s   x{r['speedup_vs_local_1'][name]:.2f}")
+        if "idle_speedup_estimate_local_2" in r:
+            print(
+                f"  CPU seconds: 1 worker {r['cpu_seconds_local_1']:.1f}; 2 workers (this "
+                f"process, child) {r['cpu_seconds_local_2_per_worker']}: idle-machine "
+                f"estimate x{r['idle_speedup_estimate_local_2']:.2f}"
+            )
     print(
         f"load average (1, 5, 15 min) before {report['load_average_before']}, "
         f"after {report['load_average_after']} on {report['cpus']} CPUs; two-process "
