@@ -1,6 +1,10 @@
 """`vsgym evaluate` on every backend: the same episodes, the same JSON."""
 
 import json
+import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -54,3 +58,33 @@ def test_chunked_episodes_equal_one_env_in_sequence():
         evaluate_policy(ENV, policy, 1, on_frame=lambda env, k: None, workers=2)
     with pytest.raises(ValueError, match="frames_of must be an episode"):
         evaluate_policy(ENV, policy, 2, frames_of=2)
+
+
+LOOP = "for i in range(10_000_000): pass"
+
+
+def _loops(k):
+    """Wall seconds of k copies of a pure-Python loop run at once."""
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([sys.executable, "-c", LOOP]) for _ in range(k)]
+    for proc in procs:
+        proc.wait()
+    return time.perf_counter() - t0
+
+
+@pytest.mark.slow
+def test_two_workers_evaluate_at_least_1_6_times_faster():
+    # the claim holds for an idle 2-core machine: measure what this one gives two
+    # processes now (a pure loop alone, then two at once) and skip when it is busy
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("needs 2 CPUs")
+    available = 2 * _loops(1) / _loops(2)
+    if available < 1.8:
+        pytest.skip(f"the machine is busy: two processes run x{available:.2f} faster, not x2")
+    kwargs = {"feature_source": "detected"}
+    timings = []
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        evaluate_policy(ENV, AnalyticPolicy("sdelta"), 24, env_kwargs=kwargs, workers=workers)
+        timings.append(time.perf_counter() - t0)
+    assert timings[0] / timings[1] >= 1.6, timings
