@@ -22,7 +22,7 @@ $(VENV)/.envs: pyproject.toml | $(BIN)/python
 # torch first: the CPU build on local disk, so that stable-baselines3 does not pull CUDA
 $(VENV)/.dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -e '.[envs,train,dev]'
+	$(PIP) install -q -e '.[envs,train,dev,ray]'
 	touch $@ $(VENV)/.core $(VENV)/.envs
 
 # The main job: one episode of the fisheye env, sphere features detected on the image.
@@ -52,7 +52,7 @@ zoom-study: $(VENV)/.dev
 # Benchmarks run in their own environment, with panda-gym as the reference.
 .venv-bench/.ok: pyproject.toml
 	$(PYTHON) -m venv .venv-bench
-	.venv-bench/bin/python -m pip --disable-pip-version-check install -q -e '.[envs]' panda-gym==3.0.7
+	.venv-bench/bin/python -m pip --disable-pip-version-check install -q -e '.[envs,ray]' panda-gym==3.0.7
 	touch $@
 
 bench: .venv-bench/.ok
@@ -60,6 +60,7 @@ bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_convergence.py
 	.venv-bench/bin/python benchmarks/bench_envs.py
 	.venv-bench/bin/python benchmarks/bench_zoom_detection.py
+	.venv-bench/bin/python benchmarks/bench_parallel.py
 
 # The README's figures, regenerated from the commands that produce them.
 figures: $(VENV)/.envs

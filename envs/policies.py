@@ -199,18 +199,28 @@ class ZoomAgent:
         path = Path(model) if model is not None else ZOOM_AGENT_MODEL
         if not path.is_file():
             raise FileNotFoundError(f"no zoom-agent model at {path}")
-        from stable_baselines3 import PPO, SAC
-
-        for algo in (PPO, SAC):
-            try:
-                self.model = algo.load(path, device="cpu")
-                break
-            except (ValueError, KeyError, RuntimeError, TypeError):
-                continue
-        else:
-            raise ValueError(f"{path} is neither a PPO nor a SAC model")
         self.path = path
         self.deterministic = deterministic
+        self._model = None
+
+    @property
+    def model(self):
+        """The SB3 model, loaded on first use (so that the policy pickles to workers)."""
+        if self._model is None:
+            from stable_baselines3 import PPO, SAC
+
+            for algo in (PPO, SAC):
+                try:
+                    self._model = algo.load(self.path, device="cpu")
+                    break
+                except (ValueError, KeyError, RuntimeError, TypeError):
+                    continue
+            else:
+                raise ValueError(f"{self.path} is neither a PPO nor a SAC model")
+        return self._model
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_model": None}
 
     def reset(self, env) -> None:
         """Check that the model fits the env's spaces."""

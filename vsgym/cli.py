@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from vsgym import __version__
+from vsgym.parallel import TaskError
 
 __all__ = ["main", "build_parser", "COMMANDS", "STUDIES", "EXPERIMENTS"]
 
@@ -22,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "vsgym.commands.servo",
     "vsgym.commands.evaluate",
     "vsgym.commands.train",
+    "vsgym.commands.sweep",
 )
 STUDIES: tuple[str, ...] = (
     "vsgym.commands.convergence",
@@ -62,6 +64,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (ValueError, TypeError, FileNotFoundError) as exc:
+        parser.exit(2, f"vsgym {args.command}: error: {exc}\n")
+    except TaskError as exc:  # reported with its seed; nothing was written
+        parser.exit(1, f"vsgym {args.command}: error: {exc}\n")
+    except ImportError as exc:
+        if "vsgym[ray]" not in str(exc):
+            raise
         parser.exit(2, f"vsgym {args.command}: error: {exc}\n")
 
 

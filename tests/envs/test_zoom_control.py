@@ -241,3 +241,16 @@ def test_zoom_agent_trains_saves_resumes_and_evaluates(tmp_path):
     agent = ZoomAgent(first.run_dir / "model.zip")
     result = evaluate_policy(ID, agent, 1, seed=20_000, env_kwargs={"horizon": 8})
     assert result.episodes[0].steps == 8
+
+
+def test_zoom_policies_run_on_a_process_pool_with_identical_results():
+    """The agent pickles to workers (its model loads there) and gives the same episodes."""
+    kwargs = {"horizon": 15}
+    for policy in (ZoomAgent(), HeuristicZoom()):
+        one, two = (
+            evaluate_policy(ID, policy, 4, seed=20_000, env_kwargs=kwargs, workers=w)
+            for w in (1, 2)
+        )
+        for a, b in zip(one.episodes, two.episodes):
+            np.testing.assert_array_equal(a.focal, b.focal)
+            np.testing.assert_array_equal(a.pose_errors, b.pose_errors)

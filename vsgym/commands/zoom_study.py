@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vsgym.parallel import add_backend_args, backend_options
+
 ENV_ID = "vsgym/ZoomControl-v0"
 TEST_SEED = 20_000
 """First held-out seed: training uses seeds below ``vsgym.training.train.EVAL_SEED``."""
@@ -50,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for zoom.png")
+    add_backend_args(p)
     p.set_defaults(func=run)
 
 
@@ -128,7 +131,13 @@ def run(args: argparse.Namespace) -> int:
     for label, name, kwargs in cases:
         policy = make_policy(name, ENV_ID, model=args.model if name == "zoom-agent" else None)
         result = evaluate_policy(
-            ENV_ID, policy, args.episodes, seed=args.seed, env_kwargs=kwargs, progress=True
+            ENV_ID,
+            policy,
+            args.episodes,
+            seed=args.seed,
+            env_kwargs=kwargs,
+            progress=True,
+            **backend_options(args),
         )
         row = summarize(result, tolerance, rng)
         row["label"] = label
