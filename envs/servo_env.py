@@ -25,6 +25,8 @@ FeatureSource = Literal["true", "detected"]
 ObsMode = Literal["features", "image", "dict"]
 
 # camera looking straight down, x_c = -y_w, y_c = -x_w, z_c = -z_w
+_ERROR_NAMES = ("focal", "pp", "xi", "depth")
+
 _LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
@@ -296,20 +298,48 @@ class ServoEnv(gym.Env):
             return self._last_image
         return {"features": feats, "image": self._last_image}
 
-    def _nominal(self) -> NominalModel:
+    def _fixed_errors(self, errors: Any) -> dict[str, Any]:
+        """Check ``options["errors"]``: signed errors that replace this episode's draws."""
+        if not isinstance(errors, dict):
+            raise TypeError(f"options['errors'] must be a dict, got {type(errors).__name__}")
+        out: dict[str, Any] = {}
+        for name, value in errors.items():
+            choice("error name", name, _ERROR_NAMES)
+            if name == "depth":
+                d = np.broadcast_to(np.asarray(value, dtype=float), (self.n_points,)).copy()
+                if not np.all(np.isfinite(d)) or np.any(d <= -1):
+                    raise ValueError(f"depth errors must be finite and > -1, got {value}")
+                out[name] = d
+            else:
+                out[name] = finite_scalar(f"{name} error", value)
+        if out.get("focal", 0.0) <= -1:
+            raise ValueError(f"the focal error must be > -1, got {out['focal']}")
+        if "xi" in out and not isinstance(self.camera0, UnifiedCamera):
+            raise ValueError("an xi error needs the fisheye camera")
+        return out
+
+    def _nominal(self, fixed: dict[str, Any] | None = None) -> NominalModel:
         rng, e = self.np_random, self.errors
+        fixed = fixed or {}
+
+        def draw(name: str, size=None):
+            # drawn even when fixed, in the order of the random case, so that fixed
+            # errors leave the start pose of a seed unchanged
+            value = rng.uniform(-e[name], e[name], size)
+            return fixed.get(name, value)
+
         cam = self.camera0
         changes: dict[str, Any] = {
-            "f": cam.f * (1 + rng.uniform(-e["focal"], e["focal"])),
-            "u0": cam.u0 + rng.uniform(-e["pp"], e["pp"]),
-            "v0": cam.v0 + rng.uniform(-e["pp"], e["pp"]),
+            "f": cam.f * (1 + draw("focal")),
+            "u0": cam.u0 + draw("pp"),
+            "v0": cam.v0 + draw("pp"),
             "zoom": None,
         }
         if isinstance(cam, UnifiedCamera):
-            changes["xi"] = max(0.0, cam.xi + rng.uniform(-e["xi"], e["xi"]))
+            changes["xi"] = max(0.0, cam.xi + draw("xi"))
         model = dataclasses.replace(cam, **changes)
         X_star = transform_points(invert(self.target.desired_pose), self.target.points)
-        depth = model.depth(X_star) * (1 + rng.uniform(-e["depth"], e["depth"], self.n_points))
+        depth = model.depth(X_star) * (1 + draw("depth", self.n_points))
         return NominalModel(
             model,
             self.target,
@@ -339,7 +369,21 @@ class ServoEnv(gym.Env):
 
     # --- Gymnasium API ----------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode from a random displacement of the goal pose."""
+        """Start an episode from a random displacement of the goal pose.
+
+        Args:
+            seed: the episode's seed.
+            options: optional ``{"errors": {...}}``: signed calibration and depth errors
+                for this episode instead of the random draws, with the names and
+                conventions of the constructor's ranges: ``focal`` (f_hat = f (1 + e)),
+                ``pp`` (px, u0 and v0 shifted by e), ``xi`` (xi_hat = xi + e, fisheye)
+                and ``depth``, a scalar or (N,) per-point relative errors (Z_hat_i =
+                Z_i (1 + e_i)). Errors not named are drawn as usual; the start pose of a
+                seed does not depend on them.
+        """
+        fixed = None
+        if options is not None and "errors" in options:
+            fixed = self._fixed_errors(options["errors"])
         super().reset(seed=seed)
         self.camera = self.camera0
         self.robot.reset_joints(self.q_goal)
@@ -347,7 +391,7 @@ class ServoEnv(gym.Env):
             self._uv_goal = self._reference_image()
         self._uv_star = self._uv_goal
         self._star_scaled = self._scaled(self._uv_star, np.ones(self.n_points, bool)).ravel()
-        self.nominal_model = self._nominal()
+        self.nominal_model = self._nominal(fixed)
         rng, d = self.np_random, self.difficulty
         for _ in range(200):
             rv = rng.uniform(-1, 1, 3) * np.deg2rad([10.0, 10.0, 30.0]) * d
