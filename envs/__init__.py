@@ -22,5 +22,15 @@ MAX_EPISODE_STEPS = 300
 for _id, _kwargs in _SPECS.items():
     register(id=_id, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=_kwargs)
 
-ENV_IDS: tuple[str, ...] = tuple(_SPECS)
+# residual RL: a learned correction of an analytic controller's twist (base="none": pure RL)
+RESIDUAL_ENV_ID = "vsgym/ResidualServo-v0"
+register(
+    id=RESIDUAL_ENV_ID,
+    entry_point="vsgym.envs.residual_env:ResidualServoEnv",
+    max_episode_steps=MAX_EPISODE_STEPS,
+)
+
+SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
+"""The servo envs (every observation mode, analytic controllers act on them directly)."""
+ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID,)
 """Every registered environment id; the env tests run over this list."""

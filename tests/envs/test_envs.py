@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vsgym.envs
-from vsgym.envs import ENV_IDS
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS
 from vsgym.envs.policies import AnalyticPolicy
 
 FAST = {"control": "kinematic"}
@@ -18,22 +18,32 @@ def env_id(request):
     return request.param
 
 
+@pytest.fixture(params=SERVO_ENV_IDS)
+def servo_id(request):
+    return request.param
+
+
 def test_ids_are_registered_with_a_time_limit():
-    assert set(ENV_IDS) == {"vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0"}
+    assert set(SERVO_ENV_IDS) == {
+        "vsgym/PinholeServo-v0",
+        "vsgym/ZoomServo-v0",
+        "vsgym/FisheyeServo-v0",
+    }
+    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID,)
     for eid in ENV_IDS:
         assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
-def test_gymnasium_env_checker(env_id, obs_mode):
-    env = gym.make(env_id, obs_mode=obs_mode, render_mode="rgb_array")
+def test_gymnasium_env_checker(servo_id, obs_mode):
+    env = gym.make(servo_id, obs_mode=obs_mode, render_mode="rgb_array")
     check_env(env.unwrapped)
     env.close()
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
-def test_sb3_env_checker(env_id, obs_mode):
-    env = gym.make(env_id, obs_mode=obs_mode)
+def test_sb3_env_checker(servo_id, obs_mode):
+    env = gym.make(servo_id, obs_mode=obs_mode)
     sb3_check_env(env.unwrapped, warn=True)
     env.close()
 

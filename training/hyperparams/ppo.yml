@@ -28,3 +28,16 @@ vsgym/ZoomServo-v0:
 vsgym/FisheyeServo-v0:
   env_kwargs:
     control: kinematic
+
+# residual RL on the points controller, errors wide enough to leave its stability domain
+vsgym/ResidualServo-v0:
+  n_timesteps: 600000
+  n_steps: 2048
+  batch_size: 128
+  learning_rate: 3.0e-4
+  env_kwargs:
+    base: points
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -1.5

@@ -28,3 +28,7 @@ vsgym/ZoomServo-v0:
 vsgym/FisheyeServo-v0:
   env_kwargs:
     control: kinematic
+
+vsgym/ResidualServo-v0:
+  env_kwargs:
+    base: points

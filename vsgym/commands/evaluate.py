@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
-    from vsgym.envs import ENV_IDS
+    from vsgym.envs import SERVO_ENV_IDS as ENV_IDS
     from vsgym.envs.evaluation import evaluate_policy
     from vsgym.envs.policies import AnalyticPolicy
     from vsgym.io import write_json
