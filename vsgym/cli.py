@@ -23,7 +23,11 @@ COMMANDS: tuple[str, ...] = (
     "vsgym.commands.evaluate",
     "vsgym.commands.train",
 )
-STUDIES: tuple[str, ...] = ("vsgym.commands.convergence", "vsgym.commands.robustness")
+STUDIES: tuple[str, ...] = (
+    "vsgym.commands.convergence",
+    "vsgym.commands.robustness",
+    "vsgym.commands.robustness_learned",
+)
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)
 
 

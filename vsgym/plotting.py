@@ -16,7 +16,12 @@ from vsgym.freecam import ServoResult
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["plot_servo_run", "plot_zoom_servo_run", "plot_robustness_map"]
+__all__ = [
+    "plot_servo_run",
+    "plot_zoom_servo_run",
+    "plot_robustness_map",
+    "plot_learned_robustness",
+]
 
 
 def _pyplot():
@@ -113,6 +118,61 @@ def plot_robustness_map(rmap, *, title: str = "") -> Figure:
     ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
     ax.set(xlabel=_axis_label(rmap.x.name), ylabel=_axis_label(rmap.y.name))
     ax.set_title(title or f"{rmap.features} on {rmap.target}: local stability")
+    return fig
+
+
+def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
+    """Success maps of ``vsgym study robustness-learned``, one panel per policy.
+
+    Colour: success rate of the cell; white contour: success >= 90 %; black contour:
+    eig(Q) stability boundary of the analytic controller; hatched: Bauer-Fike
+    certified. Below the panels, the table of the success >= 90 % regions.
+    """
+    plt = _pyplot()
+    x = np.asarray(summary["x"]["values"], dtype=float)
+    y = np.asarray(summary["y"]["values"], dtype=float)
+    regions = summary["analytic_regions"]
+    stable = np.asarray(regions["eig_stable"], dtype=float)
+    certified = np.asarray(regions["bauer_fike_certified"], dtype=float)
+    margin = np.asarray(regions["margin"], dtype=float)
+    kinds = list(summary["success"])
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(4.6 * len(kinds) + 1, 5.2), squeeze=False, constrained_layout=True
+    )
+    dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2
+    extent = (x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy)
+    image = None
+    for ax, kind in zip(axes[0], kinds):
+        rate = np.asarray(summary["success"][kind], dtype=float)
+        image = ax.imshow(rate, origin="lower", extent=extent, vmin=0, vmax=1, cmap="viridis",
+                          aspect="auto", interpolation="nearest")  # fmt: skip
+        if (margin > 0).any() and (margin <= 0).any():
+            ax.contour(x, y, margin, levels=[0.0], colors="k", linewidths=2)
+        if certified.any():
+            ax.contourf(x, y, certified, levels=[0.5, 1.5], colors="none", hatches=["//"])
+        good = rate >= 0.9
+        if good.any() and not good.all():
+            ax.contour(x, y, good.astype(float), levels=[0.5], colors="w", linewidths=1.2,
+                       linestyles="--")  # fmt: skip
+        row = summary["table"]["policies"][kind]
+        ax.set_title(f"{kind}: {row['cells']} cells >= 90 % ({row['cells_outside_eig_stable']} "
+                     "outside eig(Q) stable)", fontsize=9)  # fmt: skip
+        ax.set(xlabel=_axis_label(summary["x"]["name"]), ylabel=_axis_label(summary["y"]["name"]))
+    fig.colorbar(image, ax=axes[0].tolist(), label="success rate", shrink=0.8)
+    handles = [
+        plt.Line2D([], [], color="k", lw=2, label="eig(Q) stability boundary"),
+        plt.Rectangle((0, 0), 1, 1, fc="white", ec="k", hatch="//", label="Bauer-Fike certified"),
+        plt.Line2D([], [], color="w", ls="--", label="success >= 90 %"),
+    ]
+    axes[0][0].legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.8)
+    n = summary["episodes_per_cell"]
+    fig.suptitle(
+        title
+        or f"{summary['env']}, base '{summary['controller']}': success over {n} episodes per "
+        f"cell (seed {summary['seed']}) and the analytic regions ({int(stable.sum())} of "
+        f"{stable.size} cells eig(Q) stable)",
+        fontsize=10,
+    )
     return fig
 
 

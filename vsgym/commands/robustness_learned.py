@@ -1,0 +1,112 @@
+"""``vsgym study robustness-learned``: learned policies' success maps over the analytic regions."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from vsgym.commands.evaluate import _kv
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``robustness-learned`` study."""
+    p = sub.add_parser(
+        "robustness-learned",
+        help="success maps of analytic, residual and RL policies in PyBullet over two "
+        "error axes, against the analytic stability regions",
+        description="For each cell of two parameter-error axes (the axes of `vsgym study "
+        "robustness`: focal, pp, depth (a uniform scale), depthdist (per-point errors "
+        "along the worst direction), xi), run the same seeded episodes of "
+        "vsgym/ResidualServo-v0 with the cell's errors for each policy: 'analytic' (the "
+        "base controller, zero correction), 'residual' (base + learned correction), 'rl' "
+        "(no base). Prints the table of the success >= 90 %% regions; draws the success "
+        "maps over the eig(Q)-stable and Bauer-Fike certified regions. Needs [envs,train].",
+    )
+    p.add_argument("--env", default="vsgym/ResidualServo-v0", help="the residual env id")
+    p.add_argument(
+        "--policies", default="analytic,residual,rl", help="comma list of analytic,residual,rl"
+    )
+    p.add_argument("--residual-model", default=None, help="zip (default: the shipped one)")
+    p.add_argument("--rl-model", default=None, help="zip (default: the shipped one)")
+    p.add_argument("--controller", default=None, help="analytic base (default: the residual's)")
+    p.add_argument("--x", default="focal:-0.6:0.6", help="x axis NAME:LOW:HIGH")
+    p.add_argument("--y", default="depthdist:-0.4:0.4", help="y axis NAME:LOW:HIGH")
+    p.add_argument("--grid", type=int, default=9, help="cells per axis")
+    p.add_argument("--episodes-per-cell", type=int, default=20)
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=20_000,
+        help="seed of the first episode of a cell (default 20000: held out from training, "
+        "which seeds below 10000 and evaluates at 10000)",
+    )
+    p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
+    p.add_argument("--json", type=Path, default=None, help="write the maps as JSON")
+    p.add_argument("--out", type=Path, default=None, help="folder for robustness-learned.png")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from vsgym.controllers.robustness import parse_axis
+    from vsgym.io import write_json
+    from vsgym.training.compare import POLICIES, learned_robustness_map, load_policy_spec
+
+    kinds = [k.strip() for k in args.policies.split(",") if k.strip()]
+    for k in kinds:
+        if k not in POLICIES:
+            raise ValueError(f"--policies takes {', '.join(POLICIES)}; got {k!r}")
+    if len(set(kinds)) != len(kinds) or not kinds:
+        raise ValueError(f"--policies must name each policy once, got {args.policies!r}")
+    if args.grid < 2:
+        raise ValueError(f"--grid must be >= 2, got {args.grid}")
+    if args.episodes_per_cell <= 0:
+        raise ValueError(f"--episodes-per-cell must be > 0, got {args.episodes_per_cell}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    x, y = parse_axis(args.x), parse_axis(args.y)
+    models = {"residual": args.residual_model, "rl": args.rl_model}
+    specs = [load_policy_spec(k, models.get(k)) for k in kinds]
+    t0 = time.perf_counter()
+    summary = learned_robustness_map(
+        args.env,
+        specs,
+        x,
+        y,
+        grid=args.grid,
+        episodes=args.episodes_per_cell,
+        seed=args.seed,
+        controller=args.controller,
+        env_kwargs=dict(args.env_kwargs),
+    )
+    seconds = time.perf_counter() - t0
+    table = summary["table"]
+    print(
+        f"robustness-learned: {', '.join(kinds)} on {args.env} (base "
+        f"'{summary['controller']}'), {x.name} x {y.name}, {args.grid}x{args.grid} cells, "
+        f"{args.episodes_per_cell} episodes per cell, seed {args.seed} ({seconds:.0f} s)"
+    )
+    print(f"  {'policy':<10} {'cells >= 90 %':>14} {'area':>8} {'outside eig(Q) stable':>22}")
+    for kind, row in table["policies"].items():
+        print(
+            f"  {kind:<10} {row['cells']:>14d} {row['area']:>8.4f} "
+            f"{row['cells_outside_eig_stable']:>12d} ({row['fraction_outside_eig_stable']:.0%})"
+        )
+    cmp = table.get("residual_vs_analytic")
+    if cmp is not None and cmp["contains_analytic"] is not None:
+        print(
+            f"  residual keeps {cmp['contains_analytic']:.0%} of the analytic cells, adds "
+            f"{cmp['added_cells']} ({cmp['extension']:+.0%} of its area; "
+            f"{cmp['added_cells_eig_unstable']} where eig(Q) is unstable)"
+        )
+    if args.out is not None:
+        from vsgym.io import save_figure
+        from vsgym.plotting import plot_learned_robustness
+
+        path = Path(args.out) / "robustness-learned.png"
+        save_figure(plot_learned_robustness(summary), path, dpi=110)
+        print(f"  figure: {path}")
+    if args.json is not None:
+        write_json(args.json, summary)  # no wall time inside: the file is reproducible
+        print(f"  maps: {args.json}")
+    return 0
