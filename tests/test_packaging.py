@@ -60,6 +60,9 @@ def test_wheel_holds_one_namespace(wheel):
     for sub in ("commands", "controllers", "envs", "training"):
         assert f"vsgym/{sub}/__init__.py" in names
     assert "vsgym/py.typed" in names
+    for model in ("residual-points-ppo", "rl-ppo"):  # the shipped models and their records
+        assert f"vsgym/training/models/{model}.zip" in names
+        assert f"vsgym/training/models/{model}.json" in names
 
 
 def test_wheel_install_imports_outside_the_repo(wheel, tmp_path):

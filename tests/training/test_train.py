@@ -359,3 +359,35 @@ def test_the_wheel_ships_the_hyperparameter_files(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     for algo in ALGOS:
         assert f"vsgym/training/hyperparams/{algo}.yml" in names
+
+
+def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny):
+    from stable_baselines3 import PPO
+
+    from vsgym.envs import RESIDUAL_ENV_ID
+    from vsgym.training.compare import load_policy_spec
+
+    hp = tiny(TINY_PPO)
+    result = train(
+        RESIDUAL_ENV_ID,
+        "ppo",
+        timesteps=128,
+        log_folder=tmp_path / "logs",
+        hyperparams=hp,
+        env_kwargs={"base": "points", "max_episode_steps": 40},
+        eval_freq=64,
+        eval_episodes=1,
+        save_freq=128,
+    )
+    model = PPO.load(result.run_dir / "model.zip", device="cpu")
+    env = make_env(RESIDUAL_ENV_ID, base="points", max_episode_steps=40)
+    obs, info = env.reset(seed=2)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action) and np.all(np.isfinite(action))
+    # whatever it learnt, a zero correction is the base controller's twist
+    base = info["base_action"]
+    _, _, _, _, info = env.step(np.zeros(6))
+    np.testing.assert_array_equal(info["applied_action"], base)
+    env.close()
+    spec = load_policy_spec("residual", result.run_dir / "best_model.zip")
+    assert spec.algo == "ppo" and spec.env_kwargs["base"] == "points"

@@ -30,6 +30,7 @@ vsgym/FisheyeServo-v0:
     control: kinematic
 
 # residual RL on the points controller, errors wide enough to leave its stability domain
+# (the shipped models: training/models/*.json record the runs)
 vsgym/ResidualServo-v0:
   n_timesteps: 600000
   n_steps: 2048

@@ -29,6 +29,16 @@ vsgym/FisheyeServo-v0:
   env_kwargs:
     control: kinematic
 
+# residual RL on the points controller (tried, not shipped: 71 steps/s on the 2-core machine)
 vsgym/ResidualServo-v0:
+  n_timesteps: 300000
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 128
+  gamma: 0.98
+  ent_coef: auto_0.1
   env_kwargs:
     base: points
+  policy_kwargs:
+    net_arch: [128, 128]
+    activation_fn: relu
