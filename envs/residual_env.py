@@ -44,7 +44,8 @@ class ResidualServoEnv(gym.Env):
     uniformly in +-``depth_error`` (``ServoEnv``'s own draw). ``reset(options={"errors":
     ...})`` fixes them (see ``ServoEnv.reset``).
 
-    **Reward, start, episode end, info**: the servo env's; ``info`` also holds
+    **Reward, start, episode end, info**: the servo env's (with ``failure_penalty`` for a
+    lost point or a joint limit); ``info`` also holds
     ``base_action`` (the base action for the next step, the one in the observation) and,
     after a step, ``applied_action`` (what the servo env received at that step).
 
@@ -52,6 +53,9 @@ class ResidualServoEnv(gym.Env):
         base: a name of ``BASES``.
         depth_distribution: "vertex" or "uniform".
         residual_scale: bound of the correction, in unit actions (> 0).
+        failure_penalty: what a lost point or a joint limit costs (the servo env's 10 by
+            default); above the cost of a long unsuccessful episode (0.01 + the feature
+            error per step, about 33 over 300 steps), giving up early stops paying.
         base_gain: lambda of the base controller, 1/s.
         camera, control, focal_error, depth_error: as in ``ServoEnv`` (defaults:
             "pinhole", "kinematic", 0.6, 0.4).
@@ -68,6 +72,7 @@ class ResidualServoEnv(gym.Env):
         *,
         depth_distribution: str = "vertex",
         residual_scale: float = 0.5,
+        failure_penalty: float = 10.0,
         base_gain: float = 1.0,
         camera: str = "pinhole",
         control: str = "kinematic",
@@ -90,6 +95,7 @@ class ResidualServoEnv(gym.Env):
         self.depth_error = finite_scalar("depth_error", depth_error, nonneg=True)
         self._error_rng: np.random.Generator | None = None
         self.residual_scale = finite_scalar("residual_scale", residual_scale, positive=True)
+        self.failure_penalty = finite_scalar("failure_penalty", failure_penalty, nonneg=True)
         self.servo = ServoEnv(
             camera,  # type: ignore[arg-type]
             control=control,  # type: ignore[arg-type]
@@ -171,6 +177,10 @@ class ResidualServoEnv(gym.Env):
             applied = base  # bit for bit the base controller's action
         applied = np.asarray(applied, dtype=np.float32)
         servo_obs, reward, term, trunc, info = self.servo.step(applied)
+        if info["reward_terms"]["failure"] and self.failure_penalty != 10.0:
+            terms = {**info["reward_terms"], "failure": -self.failure_penalty}
+            reward = float(sum(terms.values()))
+            info = {**info, "reward_terms": terms}
         self._applied = applied
         obs = self._observation(servo_obs)
         info = {**info, "base_action": self._base_action.copy(), "applied_action": applied.copy()}

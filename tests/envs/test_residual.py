@@ -134,3 +134,16 @@ def test_vertex_depth_errors_are_signed_vertices():
     again = u.nominal_model.depth_star / 0.3 - 1
     np.testing.assert_array_equal(again, ratio[5])
     env.close()
+
+
+def test_failure_penalty_replaces_the_failure_term():
+    env = gym.make(RESIDUAL_ENV_ID, base="none", residual_scale=1.0, failure_penalty=40.0)
+    env.reset(seed=0)
+    done = False
+    while not done:  # full speed sideways: the target leaves the image
+        _, reward, term, trunc, info = env.step(np.array([1.0, 0, 0, 0, 0, 0]))
+        done = term or trunc
+    assert info["end_reason"] in ("lost_features", "joint_limit")
+    assert info["reward_terms"]["failure"] == -40.0
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
+    env.close()
