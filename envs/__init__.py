@@ -22,16 +22,25 @@ MAX_EPISODE_STEPS = 300
 for _id, _kwargs in _SPECS.items():
     register(id=_id, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=_kwargs)
 
-SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
-"""The ids of ``ServoEnv`` (twist actions, ``obs_mode`` features / image / dict)."""
+# residual RL: a learned correction of an analytic controller's twist (base="none": pure RL)
+RESIDUAL_ENV_ID = "vsgym/ResidualServo-v0"
+register(
+    id=RESIDUAL_ENV_ID,
+    entry_point="vsgym.envs.residual_env:ResidualServoEnv",
+    max_episode_steps=MAX_EPISODE_STEPS,
+)
 
+# zoom control: the invariant controller positions, the agent drives the zoom
+ZOOM_CONTROL_ID = "vsgym/ZoomControl-v0"
 ZOOM_CONTROL_HORIZON = 200
 register(
-    id="vsgym/ZoomControl-v0",
+    id=ZOOM_CONTROL_ID,
     entry_point="vsgym.envs.zoom_control:ZoomControlEnv",
     max_episode_steps=ZOOM_CONTROL_HORIZON,
     kwargs={"horizon": ZOOM_CONTROL_HORIZON},
 )
 
-ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + ("vsgym/ZoomControl-v0",)
-"""Every registered environment id; the env checker tests run over this list."""
+SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
+"""The servo envs (twist actions, every ``obs_mode``; analytic controllers act on them)."""
+ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+"""Every registered environment id."""

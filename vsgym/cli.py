@@ -28,6 +28,7 @@ COMMANDS: tuple[str, ...] = (
 STUDIES: tuple[str, ...] = (
     "vsgym.commands.convergence",
     "vsgym.commands.robustness",
+    "vsgym.commands.robustness_learned",
     "vsgym.commands.zoom_study",
 )
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)

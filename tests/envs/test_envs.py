@@ -7,36 +7,41 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vsgym.envs
-from vsgym.envs import ENV_IDS, SERVO_ENV_IDS
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_CONTROL_ID
 from vsgym.envs.policies import AnalyticPolicy
 
 FAST = {"control": "kinematic"}
 
 
-@pytest.fixture(params=SERVO_ENV_IDS)
+@pytest.fixture(params=SERVO_ENV_IDS + (RESIDUAL_ENV_ID,))  # ZoomControl: test_zoom_control.py
 def env_id(request):
+    return request.param
+
+
+@pytest.fixture(params=SERVO_ENV_IDS)
+def servo_id(request):
     return request.param
 
 
 def test_ids_are_registered_with_a_time_limit():
     servo = {"vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0"}
     assert set(SERVO_ENV_IDS) == servo
-    assert set(ENV_IDS) == servo | {"vsgym/ZoomControl-v0"}
-    for eid in SERVO_ENV_IDS:
+    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+    for eid in SERVO_ENV_IDS + (RESIDUAL_ENV_ID,):
         assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
     assert gym.spec("vsgym/ZoomControl-v0").max_episode_steps == vsgym.envs.ZOOM_CONTROL_HORIZON
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
-def test_gymnasium_env_checker(env_id, obs_mode):
-    env = gym.make(env_id, obs_mode=obs_mode, render_mode="rgb_array")
+def test_gymnasium_env_checker(servo_id, obs_mode):
+    env = gym.make(servo_id, obs_mode=obs_mode, render_mode="rgb_array")
     check_env(env.unwrapped)
     env.close()
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
-def test_sb3_env_checker(env_id, obs_mode):
-    env = gym.make(env_id, obs_mode=obs_mode)
+def test_sb3_env_checker(servo_id, obs_mode):
+    env = gym.make(servo_id, obs_mode=obs_mode)
     sb3_check_env(env.unwrapped, warn=True)
     env.close()
 

@@ -43,3 +43,17 @@ vsgym/ZoomControl-v0:
     net_arch: [64, 64]
     activation_fn: tanh
     log_std_init: -0.5
+
+# residual RL on the points controller, errors wide enough to leave its stability domain
+# (the shipped models: training/models/*.json record the runs)
+vsgym/ResidualServo-v0:
+  n_timesteps: 600000
+  n_steps: 2048
+  batch_size: 128
+  learning_rate: 3.0e-4
+  env_kwargs:
+    base: points
+  policy_kwargs:
+    net_arch: [64, 64]
+    activation_fn: tanh
+    log_std_init: -1.5

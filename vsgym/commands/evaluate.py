@@ -34,7 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "seeded episodes; print and save success rate, final pose errors and steps to "
         "converge, a figure of the trajectories and optionally a video. Needs the [envs] extra.",
     )
-    p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
+    p.add_argument(
+        "--env", required=True, help="an id of vsgym.envs.SERVO_ENV_IDS or vsgym/ZoomControl-v0"
+    )
     p.add_argument(
         "--controller",
         default="sdelta",
@@ -66,13 +68,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
-    from vsgym.envs import ENV_IDS
+    from vsgym.envs import SERVO_ENV_IDS, ZOOM_CONTROL_ID
     from vsgym.envs.evaluation import EPISODES_PER_TASK, evaluate_policy
     from vsgym.envs.policies import make_policy
     from vsgym.io import write_json
 
-    if args.env not in ENV_IDS:
-        raise ValueError(f"--env must be one of {', '.join(ENV_IDS)}; got {args.env!r}")
+    env_ids = SERVO_ENV_IDS + (ZOOM_CONTROL_ID,)  # the envs a named controller drives
+    if args.env not in env_ids:
+        raise ValueError(f"--env must be one of {', '.join(env_ids)}; got {args.env!r}")
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be > 0, got {args.episodes}")
     policy = make_policy(args.controller, args.env, gain=args.gain, model=args.model)
