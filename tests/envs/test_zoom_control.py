@@ -223,15 +223,11 @@ def test_evaluate_and_study_commands(tmp_path, capsys):
     assert "zoom policy" in capsys.readouterr().err
 
 
-def test_zoom_agent_trains_saves_resumes_and_evaluates(tmp_path):
+def test_zoom_agent_trains_saves_resumes_and_evaluates(tmp_path, tiny_ppo):
     """A few hundred steps on the fast path, resumed, then evaluated on rendered images."""
     from vsgym.training.train import latest_checkpoint, train
 
-    hp = tmp_path / "ppo.yml"
-    hp.write_text(
-        "default:\n  n_steps: 64\n  batch_size: 32\n  n_epochs: 1\n"
-        "  policy_kwargs: {net_arch: [16, 16]}\n"
-    )
+    hp = tiny_ppo
     kwargs = {"detection": "fast", "horizon": 32, "max_episode_steps": 32}
     common = dict(log_folder=tmp_path / "logs", eval_freq=128, eval_episodes=1, save_freq=128)
     first = train(ID, "ppo", timesteps=128, env_kwargs=kwargs, hyperparams=hp, **common)

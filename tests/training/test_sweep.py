@@ -7,18 +7,8 @@ import pytest
 from vsgym.cli import main
 from vsgym.training.sweep import sweep_runs
 
-TINY_PPO = """
-default:
-  n_steps: 64
-  batch_size: 32
-  n_epochs: 1
-  policy_kwargs: {net_arch: [16, 16]}
-"""
 
-
-def sweep_argv(tmp_path, name, workers):
-    hp = tmp_path / "hp.yml"
-    hp.write_text(TINY_PPO)
+def sweep_argv(tmp_path, hp, name, workers):
     return [
         "sweep", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--seeds", "0", "1",
         "--set", "learning_rate=1e-3,3e-4", "--timesteps", "128", "--hyperparams", str(hp),
@@ -28,10 +18,10 @@ def sweep_argv(tmp_path, name, workers):
     ]  # fmt: skip
 
 
-def test_sweep_runs_every_setting_and_seed_the_same_on_one_and_two_workers(tmp_path, capsys):
+def test_sweep_runs_every_setting_and_seed_the_same_on_1_and_2_workers(tmp_path, capsys, tiny_ppo):
     docs = []
     for name, workers in (("one", "1"), ("two", "2")):
-        assert main(sweep_argv(tmp_path, name, workers)) == 0
+        assert main(sweep_argv(tmp_path, tiny_ppo, name, workers)) == 0
         folder = tmp_path / "logs" / "sweeps" / "ppo" / name
         doc = json.loads((folder / "sweep.json").read_text())
         docs.append(doc)
@@ -50,8 +40,8 @@ def test_sweep_runs_every_setting_and_seed_the_same_on_one_and_two_workers(tmp_p
     assert "summary:" in capsys.readouterr().out
 
 
-def test_sweep_checks_every_setting_before_training(tmp_path, capsys):
-    argv = sweep_argv(tmp_path, "bad", "1") + ["--set", "lerning_rate=0.1"]
+def test_sweep_checks_every_setting_before_training(tmp_path, capsys, tiny_ppo):
+    argv = sweep_argv(tmp_path, tiny_ppo, "bad", "1") + ["--set", "lerning_rate=0.1"]
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2 and "unknown hyperparameters lerning_rate" in capsys.readouterr().err

@@ -20,13 +20,6 @@ from vsgym.training.train import EVAL_SEED, latest_checkpoint, make_env, train
 
 ENV = "vsgym/PinholeServo-v0"
 CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 40}
-TINY_PPO = """
-default:
-  n_steps: 64
-  batch_size: 32
-  n_epochs: 1
-  policy_kwargs: {net_arch: [16, 16]}
-"""
 TINY_SAC = """
 default:
   buffer_size: 1000
@@ -133,8 +126,8 @@ def test_schedules_activations_and_net_arch_are_plain_yaml():
 # -- runs --------------------------------------------------------------------------------------
 
 
-def test_tiny_ppo_run_writes_the_run_folder(tmp_path, tiny, capsys):
-    hp = tiny(TINY_PPO)
+def test_tiny_ppo_run_writes_the_run_folder(tmp_path, capsys, tiny_ppo):
+    hp = tiny_ppo
     logs = tmp_path / "logs"
     argv = ["train", "--env", ENV, "--algo", "ppo", "--timesteps", "128", "--log-folder",
             str(logs), "--hyperparams", str(hp), "--env-kwargs", "control=kinematic",
@@ -189,8 +182,8 @@ class Kill(BaseCallback):
         return True
 
 
-def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny):
-    hp = tiny(TINY_PPO)
+def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
+    hp = tiny_ppo
     with pytest.raises(RuntimeError, match="killed"):
         tiny_train(tmp_path, hp, timesteps=256, callbacks=[Kill(100)])
     run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
@@ -216,7 +209,7 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny):
     assert len(monitor) > 2 + 192 // CHEAP["max_episode_steps"] - 1
 
 
-def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny):
+def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
     import os
     import signal
     import subprocess
@@ -226,7 +219,7 @@ def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny):
     logs = tmp_path / "logs"
     cmd = [sys.executable, "-m", "vsgym.cli", "train", "--env", ENV, "--algo", "ppo",
            "--timesteps", "100000", "--log-folder", str(logs), "--hyperparams",
-           str(tiny(TINY_PPO)), "--env-kwargs", "control=kinematic", "max_episode_steps=40",
+           str(tiny_ppo), "--env-kwargs", "control=kinematic", "max_episode_steps=40",
            "--save-freq", "64", "--eval-freq", "100000", "--no-progress"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
@@ -247,10 +240,10 @@ def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny):
     assert len({p.parent for p in event_files(run_dir)}) == 1
 
 
-def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny):
+def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny_ppo):
     with pytest.raises(KeyboardInterrupt):
         ctrl_c = Kill(100, KeyboardInterrupt)
-        tiny_train(tmp_path, tiny(TINY_PPO), timesteps=256, callbacks=[ctrl_c])
+        tiny_train(tmp_path, tiny_ppo, timesteps=256, callbacks=[ctrl_c])
     run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
     assert latest_checkpoint(run_dir)[0] == 100
     result = train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, eval_freq=64,
@@ -269,8 +262,8 @@ def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
     assert result.model.replay_buffer.size() == 80  # 48 reloaded + 32 new transitions
 
 
-def test_bad_arguments_raise_naming_the_value(tmp_path, tiny):
-    hp = tiny(TINY_PPO)
+def test_bad_arguments_raise_naming_the_value(tmp_path, tiny_ppo):
+    hp = tiny_ppo
     with pytest.raises(ValueError, match="vsgym/Nope-v0"):
         train("vsgym/Nope-v0", "ppo", log_folder=tmp_path)
     with pytest.raises(ValueError, match="dqn"):
@@ -361,13 +354,13 @@ def test_the_wheel_ships_the_hyperparameter_files(tmp_path):
         assert f"vsgym/training/hyperparams/{algo}.yml" in names
 
 
-def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny):
+def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny_ppo):
     from stable_baselines3 import PPO
 
     from vsgym.envs import RESIDUAL_ENV_ID
     from vsgym.training.compare import load_policy_spec
 
-    hp = tiny(TINY_PPO)
+    hp = tiny_ppo
     result = train(
         RESIDUAL_ENV_ID,
         "ppo",
