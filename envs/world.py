@@ -36,7 +36,8 @@ def _disc_mesh(radius: float, thickness: float) -> tuple[list, list]:
 
     PyBullet's own cylinders are low-polygon and, for small radii, drawn visibly larger
     than asked (about 1.3x the radius at 3 mm): detection and its fast rasterized twin
-    (``vsgym.envs.raster``) need the disc the target claims.
+    (``vsgym.envs.raster``) need the disc the target claims. No rim: at 1 mm it is never
+    seen, and TinyRenderer pays for every triangle of every cube face of the fisheye.
     """
     k = _DISC_SEGMENTS
     # circumradius of the k-gon with the circle's area
@@ -51,9 +52,6 @@ def _disc_mesh(radius: float, thickness: float) -> tuple[list, list]:
         for j in range(k):
             tri = [face, face + 1 + j, face + 1 + (j + 1) % k]
             idx += tri[::-1] if flip else tri
-    for j in range(k):  # the rim
-        a0, a1, b0, b1 = 1 + j, 1 + (j + 1) % k, k + 2 + j, k + 2 + (j + 1) % k
-        idx += [a0, b0, a1, a1, b0, b1]
     return verts, idx
 
 
