@@ -46,7 +46,7 @@ zoom-agent: $(VENV)/.dev
 		--eval-freq 20000 --eval-episodes 20 --save-freq 10000
 
 zoom-study: $(VENV)/.dev
-	$(BIN)/vsgym study zoom --episodes 200 --json runs/zoom-study/zoom.json --out runs/zoom-study
+	$(BIN)/vsgym study zoom --episodes 200 --workers 2 --json runs/zoom-study/zoom.json --out runs/zoom-study
 	cp runs/zoom-study/zoom.png docs/zoom-comparison.png
 
 # Benchmarks run in their own environment, with panda-gym as the reference.
