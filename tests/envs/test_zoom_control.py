@@ -1,5 +1,7 @@
 """vsgym/ZoomControl-v0: the env, its fast detection path, the zoom policies and the agent."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -250,3 +252,18 @@ def test_zoom_policies_run_on_a_process_pool_with_identical_results():
         for a, b in zip(one.episodes, two.episodes):
             np.testing.assert_array_equal(a.focal, b.focal)
             np.testing.assert_array_equal(a.pose_errors, b.pose_errors)
+
+
+def test_zoom_study_writes_its_table_and_figure(tmp_path, capsys):
+    out = tmp_path / "study"
+    argv = ["study", "zoom", "--episodes", "1", "--focals", "300", "--policies",
+            "fixed-zoom,heuristic-zoom", "--json", str(out / "zoom.json"),
+            "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "zoom.json").read_text())
+    assert [r["label"] for r in doc["rows"]] == ["fixed f=300", "heuristic-zoom"]
+    assert doc["seeds"] == [20_000, 20_000]
+    assert (out / "zoom.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "zoom", "--policies", "magic-zoom"])
+    assert exc.value.code == 2 and "magic-zoom" in capsys.readouterr().err
