@@ -33,7 +33,11 @@ class ResidualServoEnv(gym.Env):
     the base action (6, or 7; zeros for "none"), the feature velocity (2N: change of the
     scaled pixels over the last step, per second, clipped to +-10) and the action that
     was applied at the last step (6, or 7). The base action next to the motion it
-    produced is what lets a policy infer the model error.
+    produced is what lets a policy infer the model error. With ``error_gain`` > 0, also
+    the feature error (2N: current minus reference scaled pixels, 0 for a lost point)
+    times ``error_gain``, clipped to +-10: near the goal the error is a few hundredths,
+    and amplified it lets a linear policy learn a strong feedback on it (the shipped
+    residual model uses 50).
 
     **Errors**: by default wide enough to leave the analytic stability domain: focal
     errors uniform in +-``focal_error`` (60 %) and per-point depth errors of at most
@@ -56,6 +60,8 @@ class ResidualServoEnv(gym.Env):
         failure_penalty: what a lost point or a joint limit costs (the servo env's 10 by
             default); above the cost of a long unsuccessful episode (0.01 + the feature
             error per step, about 33 over 300 steps), giving up early stops paying.
+        error_gain: amplification of the feature error in the observation (0: left
+            out of the observation).
         base_gain: lambda of the base controller, 1/s.
         camera, control, focal_error, depth_error: as in ``ServoEnv`` (defaults:
             "pinhole", "kinematic", 0.6, 0.4).
@@ -73,6 +79,7 @@ class ResidualServoEnv(gym.Env):
         depth_distribution: str = "vertex",
         residual_scale: float = 0.5,
         failure_penalty: float = 10.0,
+        error_gain: float = 0.0,
         base_gain: float = 1.0,
         camera: str = "pinhole",
         control: str = "kinematic",
@@ -96,6 +103,7 @@ class ResidualServoEnv(gym.Env):
         self._error_rng: np.random.Generator | None = None
         self.residual_scale = finite_scalar("residual_scale", residual_scale, positive=True)
         self.failure_penalty = finite_scalar("failure_penalty", failure_penalty, nonneg=True)
+        self.error_gain = finite_scalar("error_gain", error_gain, nonneg=True)
         self.servo = ServoEnv(
             camera,  # type: ignore[arg-type]
             control=control,  # type: ignore[arg-type]
@@ -109,7 +117,7 @@ class ResidualServoEnv(gym.Env):
         self.n_points = n
         act = self.servo.action_space
         self.action_space = spaces.Box(-1.0, 1.0, act.shape, dtype=np.float32)
-        size = 5 * n + 1 + 2 * act.shape[0] + 2 * n
+        size = 5 * n + 1 + 2 * act.shape[0] + 2 * n + (2 * n if self.error_gain else 0)
         self.observation_space = spaces.Box(-10.0, 10.0, (size,), dtype=np.float32)
         self._zero = np.zeros(act.shape, dtype=np.float32)
         self._base_action = self._zero
@@ -137,10 +145,12 @@ class ResidualServoEnv(gym.Env):
         velocity = np.where(moving, (uv - self._features[: 2 * n]) / self.servo.robot.dt, 0.0)
         self._features = servo_obs
         self._base_action = self.base_action(servo_obs)
-        obs = np.concatenate(
-            [servo_obs, self._base_action, np.clip(velocity, -10, 10), self._applied]
-        )
-        return obs.astype(np.float32)
+        parts = [servo_obs, self._base_action, np.clip(velocity, -10, 10), self._applied]
+        if self.error_gain:  # the feature error, amplified: a linear policy's feedback
+            visible = np.repeat(servo_obs[4 * n : 5 * n] > 0.5, 2)
+            error = np.where(visible, uv - servo_obs[2 * n : 4 * n], 0.0)
+            parts.append(np.clip(self.error_gain * error, -10, 10))
+        return np.concatenate(parts).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset the servo env (``options`` as in ``ServoEnv.reset``) and the base controller."""

@@ -147,3 +147,19 @@ def test_failure_penalty_replaces_the_failure_term():
     assert info["reward_terms"]["failure"] == -40.0
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     env.close()
+
+
+def test_error_gain_appends_the_amplified_feature_error():
+    plain = gym.make(RESIDUAL_ENV_ID)
+    gained = gym.make(RESIDUAL_ENV_ID, error_gain=50.0)
+    obs, _ = plain.reset(seed=3)
+    obs_g, _ = gained.reset(seed=3)
+    n = plain.unwrapped.n_points
+    assert obs_g.shape == (obs.shape[0] + 2 * n,) and gained.observation_space.contains(obs_g)
+    np.testing.assert_array_equal(obs_g[: obs.shape[0]], obs)
+    error = obs[: 2 * n] - obs[2 * n : 4 * n]  # current minus reference, scaled pixels
+    np.testing.assert_allclose(obs_g[obs.shape[0] :], np.clip(50.0 * error, -10, 10), atol=1e-5)
+    with pytest.raises(ValueError, match="error_gain"):
+        gym.make(RESIDUAL_ENV_ID, error_gain=-1.0)
+    plain.close()
+    gained.close()

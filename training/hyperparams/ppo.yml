@@ -47,13 +47,16 @@ vsgym/ZoomControl-v0:
 # residual RL on the points controller, errors wide enough to leave its stability domain
 # (the shipped models: training/models/*.json record the runs)
 vsgym/ResidualServo-v0:
-  n_timesteps: 600000
-  n_steps: 2048
+  n_timesteps: 300000
+  n_envs: 2
+  n_steps: 1024
   batch_size: 128
-  learning_rate: 3.0e-4
+  learning_rate: 1.0e-3
   env_kwargs:
     base: points
+    failure_penalty: 40.0
+    error_gain: 50.0
   policy_kwargs:
-    net_arch: [64, 64]
+    net_arch: {pi: [], vf: [64, 64]}
     activation_fn: tanh
     log_std_init: -1.5
