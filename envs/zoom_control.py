@@ -287,12 +287,14 @@ class ZoomControlEnv(ServoEnv):
         success = bool(at_horizon and visible.all() and within and not limit)
         reason = "success" if success else "joint_limit" if limit else None
         reward = float(sum(terms.values()))
-        info = self._zoom_info(uv, visible, reason, terms, (t_err, r_err))
+        info = self._zoom_info(uv, visible, reason, terms, (t_err, r_err), det_err)
         return self._observation(uv, visible), reward, limit, at_horizon and not limit, info
 
-    def _zoom_info(self, uv, visible, reason, terms, errors) -> dict:
+    def _zoom_info(self, uv, visible, reason, terms, errors, det_err=None) -> dict:
         info = self._info(uv, visible, reason, terms, errors)
-        info["detection_error_px"] = self._detection_error_px(uv, visible)
+        if det_err is None:
+            det_err = self._detection_error_px(uv, visible)
+        info["detection_error_px"] = det_err
         info["servo_error"] = self._servo_error
         info["twist"] = self._twist.copy()
         return info
