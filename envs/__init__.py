@@ -47,27 +47,22 @@ _SPECS = {
     },
 }
 MAX_EPISODE_STEPS = 300
+"""The servo envs' default ``horizon``: each env ends its episodes there itself."""
 
+# No ``max_episode_steps``: an env's ``horizon`` argument is its only episode length (a
+# registered time limit could cut an episode before the horizon its reward counts on).
 for _id, _kwargs in _SPECS.items():
-    register(id=_id, entry_point=ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=_kwargs)
+    register(id=_id, entry_point=ENTRY_POINT, kwargs=_kwargs)
 
 # residual RL: a learned correction of an analytic controller's twist (base="none": pure RL)
 RESIDUAL_ENV_ID = "vsgym/ResidualServo-v0"
-register(
-    id=RESIDUAL_ENV_ID,
-    entry_point="vsgym.envs.residual_env:ResidualServoEnv",
-    max_episode_steps=MAX_EPISODE_STEPS,
-)
+register(id=RESIDUAL_ENV_ID, entry_point="vsgym.envs.residual_env:ResidualServoEnv")
 
 # zoom control: the invariant controller positions, the agent drives the zoom
 ZOOM_CONTROL_ID = "vsgym/ZoomControl-v0"
 ZOOM_CONTROL_HORIZON = 200
-register(
-    id=ZOOM_CONTROL_ID,
-    entry_point="vsgym.envs.zoom_control:ZoomControlEnv",
-    max_episode_steps=ZOOM_CONTROL_HORIZON,
-    kwargs={"horizon": ZOOM_CONTROL_HORIZON},
-)
+"""ZoomControl's default ``horizon``."""
+register(id=ZOOM_CONTROL_ID, entry_point="vsgym.envs.zoom_control:ZoomControlEnv")
 
 TRACK_ENV_ID = "vsgym/PinholeTrackServo-v0"
 """The moving-target servo env (``vsgym.envs.task.MovingTargetTask``)."""

@@ -58,9 +58,8 @@ class ResidualServoEnv(ResidualAction, EzPickle):
         base: a name of ``BASES``.
         depth_distribution: "vertex" or "uniform".
         residual_scale: bound of the correction, in unit actions (> 0).
-        failure_penalty: what a lost point or a joint limit costs (the servo env's 10 by
-            default); above the cost of a long unsuccessful episode (0.01 + the feature
-            error per step, about 33 over 300 steps), giving up early stops paying.
+        failure_penalty: what a lost point or a joint limit costs beyond the servo env's
+            bound that makes quitting never pay (10 by default).
         error_gain: amplification of the feature error in the observation (0: left
             out of the observation).
         base_gain: lambda of the base controller, 1/s.

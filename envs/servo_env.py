@@ -97,6 +97,7 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         success_translation=a["success_translation"],
         success_rotation=a["success_rotation"],
         failure_penalty=a["failure_penalty"],
+        horizon=a["horizon"],
     )
     if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
         task: ServoTask = MovingTargetTask(
@@ -104,12 +105,11 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
             speed=a["target_speed"],
             acceleration=a["target_acceleration"],
             turn_time=a["target_turn_time"],
-            horizon=a["horizon"],
             **task_kwargs,
         )
     else:
         # a static target has no trajectory: its settings would be ignored, refuse them
-        moving = {"target_acceleration": 0.05, "target_turn_time": 2.0, "horizon": 300}
+        moving = {"target_acceleration": 0.05, "target_turn_time": 2.0}
         for name, default in moving.items():
             if a[name] != default:
                 raise ValueError(f"{name}={a[name]!r} needs a moving target (target_speed > 0)")
@@ -169,14 +169,21 @@ class ServoEnv(gym.Env, EzPickle):
     nominal model (``nominal_model``, an ``EpisodeModel``) that analytic controllers must
     use; the true model renders.
 
-    **Reward**: ``-feature_error - 0.01`` per step (feature error: mean distance between
-    current and reference points in normalized image units, the size of the image), plus
-    10 on success and ``-failure_penalty`` (10) when a point is lost or a joint reaches its
-    limit. Each term is in ``info["reward_terms"]``.
+    **Reward** (``vsgym.envs.task.servo_reward``; each term in ``info["reward_terms"]``):
+    ``progress``, 10 x the decrease of the feature error over the step (feature error:
+    mean distance between current and reference points in normalized image units, the
+    size of the image; 2 with no point in view); ``time``, -0.01 per step; ``success``,
+    +10; ``failure`` when a point is lost or a joint reaches its limit:
+    -(``failure_penalty`` + 20 + 0.01 x the steps left to the horizon). The progress is
+    potential-based shaping, so a policy cannot farm it; the failure cost exceeds
+    anything the progress could give back plus the time cost of carrying on: ending an
+    episode on a failure always returns less than carrying on (holding still included),
+    so quitting never pays.
 
     **Episode end**: terminated on success (camera within ``success_translation`` m and
     ``success_rotation`` deg of the goal), on a lost point or at a joint limit; truncated
-    by the time limit of the registered id. ``info`` holds ``pose_error_m``,
+    at step ``horizon`` (300; the ids are registered without a separate time limit, so
+    the two cannot disagree). ``info`` holds ``pose_error_m``,
     ``rotation_error_deg``, ``feature_error``, ``visible_count``, ``lost_points`` and
     ``end_reason`` ("success", "lost_features", "joint_limit" or None).
 
@@ -184,8 +191,8 @@ class ServoEnv(gym.Env, EzPickle):
     moves on a smooth random trajectory (``vsgym.envs.task.MovingTargetTask``: speed at
     most ``target_speed``, acceleration at most ``target_acceleration``, a new heading on
     average every ``target_turn_time`` s) and the goal moves with it; success is judged at
-    step ``horizon`` (truncated there): every point in view and the camera within the
-    tolerances of the moving goal. ``info`` adds ``target_offset_m`` and ``target_speed``.
+    step ``horizon`` (terminated there: the verdict is that step's): every point in view
+    and the camera within the tolerances of the moving goal. ``info`` adds ``target_offset_m`` and ``target_speed``.
 
     Args:
         camera: "pinhole" or "fisheye" (unified model).
@@ -209,10 +216,12 @@ class ServoEnv(gym.Env, EzPickle):
             (0.5 f, 4 f, 2 f)); ``focal`` is the focal at the start of an episode.
         disc_radius: radius of the target's discs, m (default 25 mm, 6 mm for malis7,
             times ``target_scale`` / 0.3).
-        failure_penalty: what a lost point or a joint limit costs.
+        failure_penalty: what a lost point or a joint limit costs beyond the bound
+            that makes quitting never pay.
         target_speed: largest speed of a moving target, m/s (0: a static target).
         target_acceleration, target_turn_time: of a moving target (m/s^2, s).
-        horizon: steps of a moving-target episode.
+        horizon: steps per episode (truncated there; a moving target's success is
+            judged there).
         render_mode: None, "rgb_array" (the camera image) or "human" (PyBullet GUI).
 
     Copies (``copy.deepcopy``, pickling) rebuild the env from these arguments
@@ -220,7 +229,9 @@ class ServoEnv(gym.Env, EzPickle):
     ``reset``; an env dropped without ``close()`` disconnects its client when collected.
 
     Version history: v0, first release (``failure_penalty``, "raster" features and the
-    moving target added later, defaults unchanged).
+    moving target added later, defaults unchanged; the reward became progress shaping
+    with a horizon-bounded failure cost, and ``horizon`` replaced the registered time
+    limit).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -326,6 +337,7 @@ class ServoEnv(gym.Env, EzPickle):
         self._T_wc: Pose = task.goal_pose()
         self._last: Measurement | None = None
         self._steps: int | None = None  # None until the first reset
+        self._feature_error = 0.0  # of the last measurement: the progress reward's start
         self._view_renderer = None
 
     # --- the parts' state, read-only for users ----------------------------------------------
@@ -451,6 +463,7 @@ class ServoEnv(gym.Env, EzPickle):
         state = self._state(m, joint_limit=False)
         errors = pose_error(self._T_wc, task.goal_pose())
         fe = feature_error(m.uv, m.visible, self.uv_star, sensor.camera)
+        self._feature_error = fe
         outcome = Outcome({}, None, False, False, errors, fe, task.start_info(state))
         return self.observation(m, self), self._info(m, outcome)
 
@@ -469,6 +482,7 @@ class ServoEnv(gym.Env, EzPickle):
         m = self._measure()
         self.actuator.observe(m, self)
         outcome = self.task.evaluate(self._state(m, self.robot.at_joint_limit()))
+        self._feature_error = outcome.feature_error
         reward = float(sum(outcome.terms.values()))
         obs = self.observation(m, self)
         return obs, reward, outcome.terminated, outcome.truncated, self._info(m, outcome)
@@ -506,7 +520,9 @@ class ServoEnv(gym.Env, EzPickle):
         return self._last
 
     def _state(self, m: Measurement, joint_limit: bool) -> StepState:
-        return StepState(self._T_wc, m, self.uv_star, self.sensor, self._steps, joint_limit)
+        return StepState(
+            self._T_wc, m, self.uv_star, self.sensor, self._steps, joint_limit, self._feature_error
+        )
 
     def _reference_image(self) -> np.ndarray:
         """Pixels of the target at the goal, measured as the episode's features will be.

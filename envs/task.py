@@ -5,8 +5,9 @@ A task is what an episode asks of the camera, independent of how the camera meas
 
 - ``ServoTask``: bring the camera back to the goal pose in front of a static target,
   from a random displacement of it, with a nominal model whose calibration and depth
-  errors are drawn per episode (``ErrorModel``); reward ``-feature_error - 0.01`` per
-  step, +10 on success, ``-failure_penalty`` on a lost point or at a joint limit.
+  errors are drawn per episode (``ErrorModel``); reward ``servo_reward``: progress of the
+  feature error, -0.01 per step, +10 on success, and a failure cost bounded so that
+  quitting never pays.
 - ``MovingTargetTask``: the same target moving on a smooth random trajectory (bounded
   speed and acceleration, occasional direction changes, seeded); the camera must track
   the goal, which moves with the target.
@@ -44,6 +45,8 @@ __all__ = [
     "StepState",
     "Outcome",
     "feature_error",
+    "servo_reward",
+    "failure_cost",
     "LOOK_DOWN",
     "vertex_depth_errors",
 ]
@@ -53,6 +56,15 @@ LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 GOAL_POSITION = (0.40, 0.0, 0.50)
 """World position of the camera at the goal, metres (in front of the arm)."""
+
+PROGRESS_SCALE = 10.0
+"""Reward per unit decrease of the feature error (image sizes)."""
+TIME_COST = 0.01
+"""Reward lost per step."""
+SUCCESS_REWARD = 10.0
+"""Reward of a success."""
+MAX_FEATURE_ERROR = 2.0
+"""The largest feature error (``feature_error`` with no point in view)."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +161,11 @@ class ErrorModel:
 
 @dataclass
 class StepState:
-    """What a task sees after a step: the camera, its measurement, the step count."""
+    """What a task sees after a step: the camera, its measurement, the step count.
+
+    ``previous_error`` is the feature error of the measurement before this step (at reset,
+    or after the previous step): the progress reward reads it.
+    """
 
     T_wc: Pose
     measurement: Measurement
@@ -157,6 +173,7 @@ class StepState:
     sensor: EyeInHandCamera
     steps: int
     joint_limit: bool
+    previous_error: float = 0.0
 
 
 @dataclass
@@ -181,6 +198,56 @@ def feature_error(uv: np.ndarray, visible: np.ndarray, uv_star: np.ndarray, came
     return float(np.mean(d))
 
 
+def failure_cost(steps_left, failure_penalty: float = 10.0):
+    """What a failure costs with ``steps_left`` steps to the horizon (scalar or array).
+
+    ``failure_penalty + PROGRESS_SCALE * MAX_FEATURE_ERROR + TIME_COST * steps_left``:
+    more than the progress reward can ever give back (the feature error lies in
+    [0, ``MAX_FEATURE_ERROR``]) plus the time cost of carrying on to the horizon, so that
+    ending an episode on a failure always returns less than any way of carrying on
+    without failing (holding still included).
+    """
+    return failure_penalty + PROGRESS_SCALE * MAX_FEATURE_ERROR + TIME_COST * np.asarray(steps_left)
+
+
+def servo_reward(previous_error, error, success, failed, steps_left, failure_penalty=10.0):
+    """The servo tasks' reward terms; works on scalars and on arrays (a batch of envs).
+
+    Potential-based progress shaping (Ng, Harada and Russell, 1999) with the potential
+    ``-PROGRESS_SCALE * feature_error``, a time cost, a success reward and a failure cost:
+
+    - ``progress``: ``PROGRESS_SCALE * (previous_error - error)``; over an episode it sums
+      to ``PROGRESS_SCALE * (e_0 - e_T)``, whatever the path;
+    - ``time``: ``-TIME_COST`` per step;
+    - ``success``: ``+SUCCESS_REWARD`` on success;
+    - ``failure``: ``-failure_cost(steps_left, failure_penalty)`` on a lost point or a joint
+      limit (the episode ends there).
+
+    Quitting never pays: the return of any episode that carries on without failing is
+    at least ``PROGRESS_SCALE * (e_t - MAX_FEATURE_ERROR) - TIME_COST * steps_left`` from
+    step t, more than a failure at step t + 1 returns.
+
+    Args:
+        previous_error, error: feature errors before and after the step (image sizes).
+        success, failed: the step's verdicts (bool or bool arrays).
+        steps_left: steps from this one to the horizon.
+        failure_penalty: the part of the failure cost above the bound.
+
+    Returns:
+        A dict of the terms (floats, or arrays for array inputs).
+    """
+    success, failed = np.asarray(success), np.asarray(failed)
+    terms = {
+        "progress": PROGRESS_SCALE * (np.asarray(previous_error) - np.asarray(error)),
+        "time": np.full(np.shape(success), -TIME_COST),
+        "success": np.where(success, SUCCESS_REWARD, 0.0),
+        "failure": np.where(failed, -failure_cost(steps_left, failure_penalty), 0.0),
+    }
+    if np.ndim(success) == 0:
+        return {k: float(v) for k, v in terms.items()}
+    return terms
+
+
 class ServoTask:
     """Return to the goal pose in front of a static target (the servo envs' task).
 
@@ -192,9 +259,12 @@ class ServoTask:
         difficulty: scale of the random start displacement.
         errors: the error model of the nominal model.
         success_translation, success_rotation: success tolerances (m, deg).
-        failure_penalty: what a lost point or a joint limit costs.
+        failure_penalty: what a lost point or a joint limit costs beyond the bound of
+            ``failure_cost`` (which makes quitting never pay).
         reference: "measured" (the reference image measured as the features are) or
             "exact" (the exact projection at the goal, whatever the feature source).
+        horizon: steps per episode (the episode is truncated there; the failure cost
+            counts the steps left to it).
     """
 
     def __init__(
@@ -209,6 +279,7 @@ class ServoTask:
         success_rotation: float = 0.5,
         failure_penalty: float = 10.0,
         reference: str = "measured",
+        horizon: int = 300,
     ) -> None:
         choice("target", target, TARGET_NAMES)
         self.reference = choice("reference", reference, ("measured", "exact"))
@@ -221,6 +292,9 @@ class ServoTask:
             finite_scalar("success_rotation", success_rotation, positive=True)
         )
         self.failure_penalty = finite_scalar("failure_penalty", failure_penalty, nonneg=True)
+        if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon <= 0:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        self.horizon = int(horizon)
         base = get_target(target)
         s = finite_scalar("target_scale", target_scale, positive=True)
         desired = base.desired_pose.copy()
@@ -317,13 +391,22 @@ class ServoTask:
             else None
         )
         feat_err = feature_error(m.uv, m.visible, state.uv_star, state.sensor.camera)
-        terms = {
-            "feature_error": -feat_err,
-            "time": -0.01,
-            "success": 10.0 if success else 0.0,
-            "failure": -self.failure_penalty if reason in ("lost_features", "joint_limit") else 0.0,
-        }
-        return Outcome(terms, reason, reason is not None, False, (t_err, r_err), feat_err)
+        failed = reason in ("lost_features", "joint_limit")
+        terms = self.reward(state, feat_err, success, failed)
+        ended = reason is not None
+        truncated = not ended and state.steps >= self.horizon
+        return Outcome(terms, reason, ended, truncated, (t_err, r_err), feat_err)
+
+    def reward(self, state: StepState, error: float, success: bool, failed: bool):
+        """The reward terms of a step (``servo_reward``, this task's horizon and penalty)."""
+        return servo_reward(
+            state.previous_error,
+            error,
+            success,
+            failed,
+            self.horizon - state.steps,
+            self.failure_penalty,
+        )
 
 
 class MovingTargetTask(ServoTask):
@@ -338,16 +421,17 @@ class MovingTargetTask(ServoTask):
     generator once the start pose is drawn. The goal pose moves with the target.
 
     **Success** (and +10), at step ``horizon``: every point visible and the camera within
-    the success tolerances of the moving goal; the episode is then truncated. A lost point
-    or a joint limit ends it earlier (terminated, ``-failure_penalty``).
+    the success tolerances of the moving goal; the episode ends there (terminated: the
+    verdict and its reward belong to the last step, nothing follows to bootstrap on). A
+    lost point or a joint limit ends it earlier (terminated, ``failure_cost``). Reward
+    terms: ``servo_reward``, the progress measured against the moving reference.
 
     Args:
         speed: largest target speed, m/s.
         acceleration: largest target acceleration, m/s^2.
         turn_time: mean time between direction changes, s.
         radius: largest distance of the target from its start, m.
-        horizon: steps per episode.
-        **kwargs: as for ``ServoTask``.
+        **kwargs: as for ``ServoTask`` (``horizon``: the step at which success is judged).
     """
 
     def __init__(
@@ -357,7 +441,6 @@ class MovingTargetTask(ServoTask):
         acceleration: float = 0.05,
         turn_time: float = 2.0,
         radius: float = 0.08,
-        horizon: int = 300,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -365,9 +448,6 @@ class MovingTargetTask(ServoTask):
         self.acceleration = finite_scalar("target_acceleration", acceleration, positive=True)
         self.turn_time = finite_scalar("target_turn_time", turn_time, positive=True)
         self.radius = finite_scalar("target_radius", radius, positive=True)
-        if not isinstance(horizon, int | np.integer) or horizon <= 0:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        self.horizon = int(horizon)
         self.offset = np.zeros(3)
         self.velocity = np.zeros(3)
         self._goal_velocity = np.zeros(3)
@@ -435,19 +515,12 @@ class MovingTargetTask(ServoTask):
         )
         feat_err = feature_error(m.uv, m.visible, state.uv_star, state.sensor.camera)
         failed = reason in ("lost_features", "joint_limit")
-        terms = {
-            "feature_error": -feat_err,
-            "time": -0.01,
-            "success": 10.0 if success else 0.0,
-            "failure": -self.failure_penalty if failed else 0.0,
-        }
+        terms = self.reward(state, feat_err, success, failed)
         info = {
             "target_offset_m": self.offset.copy(),
             "target_speed": float(np.linalg.norm(self.velocity)),
         }
-        return Outcome(
-            terms, reason, failed, at_horizon and not failed, (t_err, r_err), feat_err, info
-        )
+        return Outcome(terms, reason, failed or at_horizon, False, (t_err, r_err), feat_err, info)
 
     def start_info(self, state: StepState) -> dict[str, Any]:
         """The target's offset and speed at reset (zero)."""

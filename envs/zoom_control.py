@@ -53,6 +53,8 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 
 # the unit of the precision term: 0.1 px at f = 1000 px
 _PRECISION_UNIT = 1e-4
+_MAX_PRECISION_COST = 1.0  # per step: 3 px at f_min, far beyond any sound detection
+_MAX_STEP_COST = _MAX_PRECISION_COST + 0.1 + 0.01
 
 
 class ZoomTask(ServoTask):
@@ -67,10 +69,15 @@ class ZoomTask(ServoTask):
     """
 
     def __init__(self, *, horizon: int = 200, **kwargs: Any) -> None:
-        super().__init__(reference="exact", **kwargs)
-        if not isinstance(horizon, int | np.integer) or horizon <= 0:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        self.horizon = int(horizon)
+        super().__init__(reference="exact", horizon=horizon, **kwargs)
+
+    def failure_cost(self, steps_left: int) -> float:
+        """A joint limit's cost: more than carrying on to the horizon could ever cost.
+
+        ``failure_penalty`` + the largest step cost (precision 1, lost 0.1, time 0.01) per
+        step left + the range of the final term (4).
+        """
+        return self.failure_penalty + _MAX_STEP_COST * steps_left + 4.0
 
     @staticmethod
     def detection_error_px(state: StepState) -> float:
@@ -96,11 +103,11 @@ class ZoomTask(ServoTask):
         det_err = self.detection_error_px(state)
         precision = det_err / camera.f / _PRECISION_UNIT if visible.any() else 0.0
         terms = {
-            "precision": -0.01 * precision,
+            "precision": -min(0.01 * precision, _MAX_PRECISION_COST),
             "lost": -0.1 * float(np.mean(~visible)),
             "time": 0.0 if within else -0.01,
             "final": 0.0,
-            "failure": -self.failure_penalty if limit else 0.0,
+            "failure": -self.failure_cost(self.horizon - state.steps) if limit else 0.0,
         }
         if at_horizon:
             ratio = max(t_err / self.success_translation, r_err / self.success_rotation)
@@ -110,15 +117,11 @@ class ZoomTask(ServoTask):
         success = bool(at_horizon and visible.all() and within and not limit)
         reason = "success" if success else "joint_limit" if limit else None
         fe = feature_error(m.uv, visible, state.uv_star, camera)
+        # the horizon ends the task (final term, verdict): terminated, not a time limit
         return Outcome(
-            terms,
-            reason,
-            limit,
-            at_horizon and not limit,
-            (t_err, r_err),
-            fe,
+            terms, reason, limit or at_horizon, False, (t_err, r_err), fe,
             {"detection_error_px": det_err},
-        )
+        )  # fmt: skip
 
 
 class InvariantZoomAction:
@@ -286,10 +289,14 @@ class ZoomControlEnv(ServoEnv):
         - ``final``, at the horizon: the final positioning accuracy,
           -log10(max(translation error / ``success_translation``, rotation error /
           ``success_rotation``)) clipped to [-2, 2]; -2 if a point is lost then.
-        - ``failure``: -10 when a joint reaches its limit (the episode ends).
+        - ``failure`` when a joint reaches its limit (the episode ends):
+          ``failure_penalty`` (10) + 1.11 per step left + 4, more than carrying on to the
+          horizon can cost (the precision term is capped at 1 per step), so that quitting
+          never pays.
         No term names a target size: the agent finds the trade-off itself.
 
-    **Episode**: ``horizon`` steps of 1/30 s (truncated), from a start drawn as in
+    **Episode**: ``horizon`` steps of 1/30 s (terminated there, with the final term and
+    the verdict; the elapsed time is in the observation), from a start drawn as in
     ``ServoEnv`` (``difficulty``) such that every point is in view at the widest focal;
     the lens starts at ``initial_focal`` (default ``f_min``). **Success**: at the horizon,
     every point detected and the camera within ``success_translation`` m and

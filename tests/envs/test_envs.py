@@ -9,6 +9,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import vsgym.envs
 from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_CONTROL_ID
 from vsgym.envs.policies import AnalyticPolicy
+from vsgym.envs.servo_env import env_parts
 
 FAST = {"control": "kinematic"}
 
@@ -23,7 +24,7 @@ def servo_id(request):
     return request.param
 
 
-def test_ids_are_registered_with_a_time_limit():
+def test_ids_end_their_episodes_at_their_own_horizon():
     servo = {
         "vsgym/PinholeServo-v0",
         "vsgym/ZoomServo-v0",
@@ -32,9 +33,19 @@ def test_ids_are_registered_with_a_time_limit():
     }
     assert set(SERVO_ENV_IDS) == servo
     assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+    for eid in ENV_IDS:  # no registered time limit that could disagree with the horizon
+        assert gym.spec(eid).max_episode_steps is None
     for eid in SERVO_ENV_IDS + (RESIDUAL_ENV_ID,):
-        assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
-    assert gym.spec("vsgym/ZoomControl-v0").max_episode_steps == vsgym.envs.ZOOM_CONTROL_HORIZON
+        assert env_parts(eid)[1].horizon == vsgym.envs.MAX_EPISODE_STEPS
+    assert env_parts(ZOOM_CONTROL_ID)[1].horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
+
+
+def test_a_static_servo_episode_is_truncated_at_its_horizon():
+    env = gym.make("vsgym/PinholeServo-v0", horizon=5, control="kinematic")
+    env.reset(seed=0)
+    ends = [env.step(np.zeros(6))[2:4] for _ in range(5)]
+    assert ends == [(False, False)] * 4 + [(False, True)]
+    env.close()
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])

@@ -88,8 +88,9 @@ def test_env_parts_need_no_client():
     assert (sensor.camera().width, sensor.camera().height) == (64, 48)
     with pytest.raises(TypeError, match="difficuly"):
         env_parts("vsgym/PinholeServo-v0", difficuly=0.3)
-    with pytest.raises(ValueError, match="horizon=100 needs a moving target"):
-        env_parts("vsgym/PinholeServo-v0", horizon=100)
+    with pytest.raises(ValueError, match="target_turn_time=1.0 needs a moving target"):
+        env_parts("vsgym/PinholeServo-v0", target_turn_time=1.0)
+    assert env_parts("vsgym/PinholeServo-v0", horizon=100)[1].horizon == 100
     assert env_parts(TRACK_ENV_ID, horizon=100)[1].horizon == 100
 
 
@@ -147,7 +148,7 @@ def test_analytic_controller_tracks_the_moving_target():
             errors.append(info["pose_error_m"])
             if term or trunc:
                 break
-        assert trunc and info["end_reason"] == "success", (seed, info["end_reason"])
+        assert term and not trunc and info["end_reason"] == "success", (seed, info["end_reason"])
         assert max(errors[60:]) < speed / gain + 0.002, (seed, max(errors[60:]))
     env.close()
 

@@ -71,7 +71,7 @@ def test_pure_rl_has_no_base():
 def test_env_checkers_pass():
     for base in ("points", "none"):
         env = gym.make(RESIDUAL_ENV_ID, base=base)
-        residual = env.env.env.env  # under TimeLimit, OrderEnforcing, PassiveEnvChecker
+        residual = env.env.env  # under OrderEnforcing, PassiveEnvChecker
         assert isinstance(residual, gym.Wrapper) and residual.unwrapped is env.unwrapped
         check_env(residual)
         sb3_check_env(residual, warn=True)
@@ -147,7 +147,8 @@ def test_failure_penalty_replaces_the_failure_term():
         _, reward, term, trunc, info = env.step(np.array([1.0, 0, 0, 0, 0, 0]))
         done = term or trunc
     assert info["end_reason"] in ("lost_features", "joint_limit")
-    assert info["reward_terms"]["failure"] == -40.0
+    steps_left = env.unwrapped.task.horizon - env.unwrapped.steps
+    assert info["reward_terms"]["failure"] == pytest.approx(-(40.0 + 20.0 + 0.01 * steps_left))
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     env.close()
 

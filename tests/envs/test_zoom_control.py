@@ -25,7 +25,7 @@ from vsgym.envs.zoom_control import OBSERVATION_NAMES
 from vsgym.geometry import invert, transform_points
 
 ID = "vsgym/ZoomControl-v0"
-SHORT = {"horizon": 12, "max_episode_steps": 12}
+SHORT = {"horizon": 12}
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +96,8 @@ def test_episode_runs_to_the_horizon_and_scores_final_accuracy():
     e.reset(seed=1)
     for k in range(12):
         _, _, term, trunc, info = e.step(np.zeros(1))
-        assert not term
-        assert trunc == (k == 11)
+        assert not trunc  # the horizon ends the task: terminated, with its final term
+        assert term == (k == 11)
         if k < 11:
             assert info["reward_terms"]["final"] == 0.0
     assert info["reward_terms"]["final"] != 0.0  # far from the goal after 12 steps: negative

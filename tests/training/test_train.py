@@ -299,26 +299,28 @@ def test_bad_arguments_raise_naming_the_value(tmp_path, tiny_ppo):
 
 
 def episode_returns(env_id, env_kwargs, policy, seeds):
+    """Mean return and mean ratio of the last to the first feature error over ``seeds``."""
     env = make_env(env_id, **env_kwargs)
-    returns = []
+    returns, ratios = [], []
     for seed in seeds:
-        obs, _ = env.reset(seed=seed)
+        obs, info = env.reset(seed=seed)
         env.action_space.seed(seed)
-        total, done = 0.0, False
+        first, total, done = info["feature_error"], 0.0, False
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs, env))
+            obs, reward, terminated, truncated, info = env.step(policy(obs, env))
             total += reward
             done = terminated or truncated
         returns.append(total)
+        ratios.append(info["feature_error"] / first)
     env.close()
-    return float(np.mean(returns))
+    return float(np.mean(returns)), float(np.mean(ratios))
 
 
 def test_ppo_learns_to_servo_on_the_cheap_pinhole_env(tmp_path, tiny):
     """4096 PPO steps (about 8 s): better than random actions and than standing still.
 
-    Over training seeds 0-7 the mean return was -4.2 to -6.6; random actions give about
-    -11 (they lose the target in every episode), the zero action -8.2.
+    Random actions lose the target in every episode; the zero action keeps the start's
+    feature error; the trained policy brings it down (it moves towards the goal).
     """
     hp = tiny(
         "default:\n  n_steps: 256\n  batch_size: 64\n  n_epochs: 5\n  learning_rate: 1.0e-3\n"
@@ -328,14 +330,18 @@ def test_ppo_learns_to_servo_on_the_cheap_pinhole_env(tmp_path, tiny):
     result = train(ENV, "ppo", timesteps=4096, log_folder=tmp_path, hyperparams=hp,
                    env_kwargs=kwargs, eval_freq=10**6, save_freq=10**6, seed=0)  # fmt: skip
     seeds = range(20_000, 20_020)  # neither training nor evaluation seeds
-    trained = episode_returns(
+    trained, trained_ratio = episode_returns(
         ENV, kwargs, lambda o, e: result.model.predict(o, deterministic=True)[0], seeds
     )
-    random = episode_returns(ENV, kwargs, lambda o, e: e.action_space.sample(), seeds)
-    still = episode_returns(ENV, kwargs, lambda o, e: np.zeros(6, np.float32), seeds)
+    random, _ = episode_returns(ENV, kwargs, lambda o, e: e.action_space.sample(), seeds)
+    still, still_ratio = episode_returns(
+        ENV, kwargs, lambda o, e: np.zeros(6, np.float32), seeds
+    )
     print(f"mean return: trained {trained:.2f}, random {random:.2f}, zero action {still:.2f}")
+    print(f"last / first feature error: trained {trained_ratio:.2f}, zero {still_ratio:.2f}")
     assert trained > random + 3.0
-    assert trained > still + 1.0  # it moves towards the goal, not only avoids losing points
+    assert trained > still
+    assert trained_ratio < 0.7 * still_ratio  # it moves towards the goal
 
 
 def test_the_wheel_ships_the_hyperparameter_files(tmp_path):

@@ -1,0 +1,74 @@
+"""No reward pays for quitting: on real episodes, failing at once scores below holding still.
+
+For every env id, from the same seeded start: episode A ends on a failure as fast as the
+action allows (full speed sideways and turning: the target leaves the image); episode B holds still
+(a zero action, or the base controller for the residual env) to the horizon. A's return
+must be below B's, whatever B's outcome.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import vsgym.envs  # noqa: F401
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, ZOOM_CONTROL_ID
+from vsgym.envs.task import failure_cost, servo_reward
+
+QUIT_KWARGS = {RESIDUAL_ENV_ID: {"base": "none", "residual_scale": 1.0}}
+
+
+def _episode(env, seed, action):
+    env.reset(seed=seed)
+    total, done, info, steps = 0.0, False, {}, 0
+    while not done:
+        _, reward, term, trunc, info = env.step(action)
+        total += reward
+        steps += 1
+        done = term or trunc
+    return total, info, steps
+
+
+@pytest.mark.parametrize("env_id", [e for e in ENV_IDS if e != ZOOM_CONTROL_ID])
+@pytest.mark.parametrize("seed", [0, 3])
+def test_quitting_scores_below_holding_still(env_id, seed):
+    env = gym.make(env_id, control="kinematic", **QUIT_KWARGS.get(env_id, {}))
+    n = env.action_space.shape[0]
+    sideways = np.zeros(n)
+    sideways[[0, 4]] = 1.0  # translate and turn: even the fisheye loses the target
+    quit_return, quit_info, quit_steps = _episode(env, seed, sideways)
+    assert quit_info["end_reason"] in ("lost_features", "joint_limit")
+    assert quit_steps < 100  # it did quit early
+    hold_return, hold_info, hold_steps = _episode(env, seed, np.zeros(n))
+    assert hold_steps > quit_steps
+    assert quit_return < hold_return, (quit_return, hold_return, hold_info["end_reason"])
+    env.close()
+
+
+def test_a_zoom_control_joint_limit_scores_below_holding_the_zoom():
+    # the agent only zooms, so a failure (a joint limit) is forced on a real state
+    env = gym.make(ZOOM_CONTROL_ID, detection="fast")
+    hold_return, _, steps = _episode(env, 4, np.zeros(1))
+    assert steps == env.unwrapped.horizon
+    env.reset(seed=4)
+    _, first_reward, *_ = env.step(np.zeros(1))
+    u = env.unwrapped
+    state = u._state(u.last_measurement, joint_limit=True)
+    quit_reward = sum(u.task.evaluate(state).terms.values())
+    assert quit_reward < first_reward and quit_reward < hold_return
+    env.close()
+
+
+def test_servo_reward_bound_holds_for_every_carry_on():
+    # the bound in numbers: the best failure vs the worst carrying-on without failing
+    rng = np.random.default_rng(0)
+    horizon = 300
+    for _ in range(200):
+        t = int(rng.integers(1, horizon))
+        e_prev = rng.uniform(0, 2)
+        quit_ = servo_reward(e_prev, 0.0, False, True, horizon - t)  # best case of a failure
+        worst_carry = 10.0 * (e_prev - 2.0) - 0.01 * (horizon - t + 1)
+        assert sum(quit_.values()) < worst_carry
+    terms = servo_reward(np.array([0.3, 0.3]), np.array([0.1, 0.5]), [True, False], [False, True], 5)
+    np.testing.assert_allclose(terms["progress"], [2.0, -2.0])
+    np.testing.assert_allclose(terms["failure"], [0.0, -failure_cost(5)])
+    np.testing.assert_allclose(terms["success"], [10.0, 0.0])
