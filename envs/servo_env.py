@@ -192,7 +192,8 @@ class ServoEnv(gym.Env, EzPickle):
     most ``target_speed``, acceleration at most ``target_acceleration``, a new heading on
     average every ``target_turn_time`` s) and the goal moves with it; success is judged at
     step ``horizon`` (terminated there: the verdict is that step's): every point in view
-    and the camera within the tolerances of the moving goal. ``info`` adds ``target_offset_m`` and ``target_speed``.
+    and the camera within the tolerances of the moving goal. ``info`` adds
+    ``target_offset_m`` and ``target_speed``.
 
     Args:
         camera: "pinhole" or "fisheye" (unified model).

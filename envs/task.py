@@ -228,8 +228,10 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
     step t, more than a failure at step t + 1 returns.
 
     Args:
-        previous_error, error: feature errors before and after the step (image sizes).
-        success, failed: the step's verdicts (bool or bool arrays).
+        previous_error: feature error before the step (image sizes).
+        error: feature error after the step.
+        success: the step's success verdict (bool or bool array).
+        failed: the step's failure verdict (a lost point, a joint limit).
         steps_left: steps from this one to the horizon.
         failure_penalty: the part of the failure cost above the bound.
 

@@ -68,7 +68,8 @@ def test_servo_reward_bound_holds_for_every_carry_on():
         quit_ = servo_reward(e_prev, 0.0, False, True, horizon - t)  # best case of a failure
         worst_carry = 10.0 * (e_prev - 2.0) - 0.01 * (horizon - t + 1)
         assert sum(quit_.values()) < worst_carry
-    terms = servo_reward(np.array([0.3, 0.3]), np.array([0.1, 0.5]), [True, False], [False, True], 5)
+    e_prev, e = np.array([0.3, 0.3]), np.array([0.1, 0.5])
+    terms = servo_reward(e_prev, e, [True, False], [False, True], 5)
     np.testing.assert_allclose(terms["progress"], [2.0, -2.0])
     np.testing.assert_allclose(terms["failure"], [0.0, -failure_cost(5)])
     np.testing.assert_allclose(terms["success"], [10.0, 0.0])
