@@ -58,6 +58,8 @@ __all__ = [
 CameraKind = Literal["pinhole", "fisheye"]
 FeatureSource = Literal["true", "detected", "raster"]
 ObsMode = Literal["features", "image", "dict"]
+RenderView = Literal["camera", "outside", "side_by_side"]
+RENDER_VIEWS: tuple[str, ...] = ("camera", "outside", "side_by_side")
 
 RESET_OPTIONS: tuple[str, ...] = ("errors",)
 """The keys ``reset(options=...)`` accepts."""
@@ -223,7 +225,13 @@ class ServoEnv(gym.Env, EzPickle):
         target_acceleration, target_turn_time: of a moving target (m/s^2, s).
         horizon: steps per episode (truncated there; a moving target's success is
             judged there).
-        render_mode: None, "rgb_array" (the camera image) or "human" (PyBullet GUI).
+        render_mode: None, "rgb_array" (``render()`` returns an image, see
+            ``render_view``) or "human" (PyBullet GUI).
+        render_view: what ``render()`` shows: "camera" (the eye-in-hand image),
+            "outside" (a fixed camera looking at the arm and the target) or
+            "side_by_side" (both, as in ``vsgym evaluate --video``).
+        render_width, render_height: size of ``render()``'s image, px (default: the
+            view's own size; ``gymnasium.wrappers.RecordVideo`` records it as is).
 
     Copies (``copy.deepcopy``, pickling) rebuild the env from these arguments
     (``gymnasium.utils.EzPickle``), with a PyBullet client of their own, before any
@@ -268,6 +276,9 @@ class ServoEnv(gym.Env, EzPickle):
         target_turn_time: float = 2.0,
         horizon: int = 300,
         render_mode: str | None = None,
+        render_view: RenderView = "camera",
+        render_width: int | None = None,
+        render_height: int | None = None,
     ) -> None:
         args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **args)
@@ -284,6 +295,8 @@ class ServoEnv(gym.Env, EzPickle):
             lambda cam: FeatureObservation(task.n_points, obs_mode, cam),
             control=control,
             render_mode=render_mode,
+            render_view=render_view,
+            render_size=(render_width, render_height),
         )
 
     @classmethod
@@ -312,12 +325,19 @@ class ServoEnv(gym.Env, EzPickle):
         *,
         control: str,
         render_mode: str | None,
+        render_view: str = "camera",
+        render_size: tuple[int | None, int | None] = (None, None),
     ) -> None:
         """Build the world and the parts (``observation(camera0)`` makes the observation)."""
         gym.Env.__init__(self)
         if render_mode is not None:
             choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
         self.render_mode = render_mode
+        self.render_view = choice("render_view", render_view, RENDER_VIEWS)
+        for name, v in zip(("render_width", "render_height"), render_size, strict=True):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
+                raise ValueError(f"{name} must be a positive integer or None, got {v!r}")
+        self.render_size = render_size
         self.task = task
         self.actuator = actuator
         self.max_twist = actuator.max_twist
@@ -489,10 +509,27 @@ class ServoEnv(gym.Env, EzPickle):
         return obs, reward, outcome.terminated, outcome.truncated, self._info(m, outcome)
 
     def render(self):
-        """The camera image (``rgb_array``); the GUI draws itself in ``human`` mode."""
-        if self.render_mode == "rgb_array":
-            return self.camera_image()
-        return None
+        """The ``render_view`` image (``rgb_array``); the GUI draws itself in ``human`` mode."""
+        if self.render_mode != "rgb_array":
+            return None
+        from vsgym.envs.video import grab_frame, outside_view
+
+        if self.render_view == "camera":
+            frame = self.camera_image()
+        elif self.render_view == "outside":
+            frame = outside_view(self)
+        else:
+            frame = grab_frame(self)
+        width, height = self.render_size
+        if width is None and height is None:
+            return frame
+        h, w = frame.shape[:2]
+        size = (width or round(w * height / h), height or round(h * width / w))
+        if size == (w, h):
+            return frame
+        from PIL import Image
+
+        return np.asarray(Image.fromarray(frame).resize(size, Image.Resampling.BILINEAR))
 
     def close(self) -> None:
         """Release the PyBullet client; safe to call twice."""

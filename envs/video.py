@@ -10,7 +10,7 @@ import numpy as np
 from vsgym.cameras import PinholeCamera
 from vsgym.geometry import make_pose
 
-__all__ = ["grab_frame", "write_video", "OUTSIDE_CAMERA"]
+__all__ = ["grab_frame", "outside_view", "write_video", "OUTSIDE_CAMERA"]
 
 OUTSIDE_CAMERA = PinholeCamera(300.0, 240.0, 240.0, 480, 480)
 
@@ -24,6 +24,11 @@ def _outside_pose() -> np.ndarray:
     return make_pose(np.column_stack([x, np.cross(z, x), z]), eye)
 
 
+def outside_view(env) -> np.ndarray:
+    """(480, 480, 3) uint8: the arm, its camera and the target seen by ``OUTSIDE_CAMERA``."""
+    return env.unwrapped.view(OUTSIDE_CAMERA, _outside_pose())
+
+
 def grab_frame(env) -> np.ndarray:
     """(H, W1 + W2, 3) uint8: the env camera's image and the outside view, side by side.
 
@@ -31,7 +36,7 @@ def grab_frame(env) -> np.ndarray:
     """
     u = env.unwrapped
     view = u.camera_image()
-    outside = u.view(OUTSIDE_CAMERA, _outside_pose())
+    outside = outside_view(u)
     h = max(view.shape[0], outside.shape[0])
     pad = lambda im: np.pad(im, ((0, h - im.shape[0]), (0, 0), (0, 0)))  # noqa: E731
     return np.concatenate([pad(view), pad(outside)], axis=1)

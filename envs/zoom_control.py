@@ -333,7 +333,8 @@ class ZoomControlEnv(ServoEnv):
             rasterized through the camera model, ``vsgym.envs.raster``: the same pixels
             without rendering, for training; evaluate on "rendered").
         difficulty, focal_error, depth_error, control, success_translation,
-            success_rotation, render_mode: as for ``ServoEnv``.
+            success_rotation, render_mode, render_view, render_width, render_height: as
+            for ``ServoEnv``.
 
     Version history: v0, first release.
     """
@@ -358,6 +359,9 @@ class ZoomControlEnv(ServoEnv):
         success_translation: float = 0.002,
         success_rotation: float = 0.5,
         render_mode: str | None = None,
+        render_view: str = "camera",
+        render_width: int | None = None,
+        render_height: int | None = None,
     ) -> None:
         pickled = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **pickled)
@@ -381,6 +385,8 @@ class ZoomControlEnv(ServoEnv):
             lambda camera: ZoomObservation(actuator, task.horizon),
             control=control,
             render_mode=render_mode,
+            render_view=render_view,
+            render_size=(render_width, render_height),
         )
 
     @staticmethod

@@ -238,3 +238,36 @@ def test_evaluate_rejects_unknown_env_and_controller(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--env", "vsgym/PinholeServo-v0", "--controller", "lines"])
     assert "controller must be one of" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("view", "size", "shape"),
+    [
+        ("camera", (None, None), (128, 128, 3)),
+        ("camera", (160, None), (160, 160, 3)),
+        ("outside", (None, None), (480, 480, 3)),
+        ("side_by_side", (None, None), (480, 608, 3)),
+        ("side_by_side", (560, 240), (240, 560, 3)),
+    ],
+)
+def test_render_view_and_size(view, size, shape):
+    env = gym.make(
+        "vsgym/PinholeServo-v0", render_mode="rgb_array", render_view=view,
+        render_width=size[0], render_height=size[1], **FAST,
+    )  # fmt: skip
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == shape and frame.dtype == np.uint8
+    assert frame.std() > 5  # a real scene, not a blank image
+    if view == "outside":  # the arm moves in the outside view
+        for _ in range(20):
+            env.step(np.array([1.0, 0, 0, 0, 0, 0]))
+        assert np.abs(env.render().astype(int) - frame).mean() > 0.5
+    env.close()
+
+
+def test_bad_render_arguments_raise():
+    with pytest.raises(ValueError, match="render_view"):
+        gym.make("vsgym/PinholeServo-v0", render_view="top")
+    with pytest.raises(ValueError, match="render_width"):
+        gym.make("vsgym/PinholeServo-v0", render_width=0)
