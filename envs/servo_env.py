@@ -172,12 +172,12 @@ class ServoEnv(gym.Env, EzPickle):
     use; the true model renders.
 
     **Reward** (``vsgym.envs.task.servo_reward``; each term in ``info["reward_terms"]``):
-    ``progress``, 10 x the decrease of the feature error over the step (feature error:
-    mean distance between current and reference points in normalized image units, the
-    size of the image; 2 with no point in view); ``time``, -0.01 per step; ``success``,
-    +10; ``failure`` when a point is lost or a joint reaches its limit:
-    -(``failure_penalty`` + 20 + 0.01 x the steps left to the horizon). The progress is
-    potential-based shaping, so a policy cannot farm it; the failure cost exceeds
+    ``progress``, 3 x the decrease of log(feature error + 0.001) over the step (feature
+    error: mean distance between current and reference points in normalized image
+    units, the size of the image; 2 with no point in view); ``time``, -0.01 per step;
+    ``success``, +10; ``failure`` when a point is lost or a joint reaches its limit:
+    -(``failure_penalty`` + 22.8 + 0.01 x the steps left to the horizon). The progress
+    is potential-based shaping, so a policy cannot farm it; the failure cost exceeds
     anything the progress could give back plus the time cost of carrying on: ending an
     episode on a failure always returns less than carrying on (holding still included),
     so quitting never pays.

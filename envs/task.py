@@ -6,7 +6,7 @@ A task is what an episode asks of the camera, independent of how the camera meas
 - ``ServoTask``: bring the camera back to the goal pose in front of a static target,
   from a random displacement of it, with a nominal model whose calibration and depth
   errors are drawn per episode (``ErrorModel``); reward ``servo_reward``: progress of the
-  feature error, -0.01 per step, +10 on success, and a failure cost bounded so that
+  log of the feature error, -0.01 per step, +10 on success, and a failure cost bounded so that
   quitting never pays.
 - ``MovingTargetTask``: the same target moving on a smooth random trajectory (bounded
   speed and acceleration, occasional direction changes, seeded); the camera must track
@@ -47,6 +47,7 @@ __all__ = [
     "feature_error",
     "servo_reward",
     "failure_cost",
+    "progress_potential",
     "LOOK_DOWN",
     "vertex_depth_errors",
 ]
@@ -57,8 +58,10 @@ LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 GOAL_POSITION = (0.40, 0.0, 0.50)
 """World position of the camera at the goal, metres (in front of the arm)."""
 
-PROGRESS_SCALE = 10.0
-"""Reward per unit decrease of the feature error (image sizes)."""
+PROGRESS_SCALE = 3.0
+"""Reward per unit decrease of the log of the feature error (``progress_potential``)."""
+PROGRESS_FLOOR = 1e-3
+"""Added to the feature error under the log: about 0.1 px on a 128 px image."""
 TIME_COST = 0.01
 """Reward lost per step."""
 SUCCESS_REWARD = 10.0
@@ -198,34 +201,52 @@ def feature_error(uv: np.ndarray, visible: np.ndarray, uv_star: np.ndarray, came
     return float(np.mean(d))
 
 
+def progress_potential(error):
+    """``-PROGRESS_SCALE * log(error + PROGRESS_FLOOR)``: the potential of the progress reward.
+
+    On a log scale, halving the feature error pays the same near the goal as far from it:
+    the last millimetres, which decide success at tight tolerances, are paid for as much
+    as the first centimetres. Works on arrays.
+    """
+    return -PROGRESS_SCALE * np.log(np.asarray(error) + PROGRESS_FLOOR)
+
+
+PROGRESS_RANGE = float(progress_potential(0.0) - progress_potential(MAX_FEATURE_ERROR))
+"""The most the progress can sum to over any stretch of an episode (about 22.8)."""
+
+
 def failure_cost(steps_left, failure_penalty: float = 10.0):
     """What a failure costs with ``steps_left`` steps to the horizon (scalar or array).
 
-    ``failure_penalty + PROGRESS_SCALE * MAX_FEATURE_ERROR + TIME_COST * steps_left``:
-    more than the progress reward can ever give back (the feature error lies in
-    [0, ``MAX_FEATURE_ERROR``]) plus the time cost of carrying on to the horizon, so that
+    ``failure_penalty + PROGRESS_RANGE + TIME_COST * steps_left``: more than the progress
+    reward can ever give back plus the time cost of carrying on to the horizon, so that
     ending an episode on a failure always returns less than any way of carrying on
     without failing (holding still included).
     """
-    return failure_penalty + PROGRESS_SCALE * MAX_FEATURE_ERROR + TIME_COST * np.asarray(steps_left)
+    return failure_penalty + PROGRESS_RANGE + TIME_COST * np.asarray(steps_left)
 
 
 def servo_reward(previous_error, error, success, failed, steps_left, failure_penalty=10.0):
     """The servo tasks' reward terms; works on scalars and on arrays (a batch of envs).
 
     Potential-based progress shaping (Ng, Harada and Russell, 1999) with the potential
-    ``-PROGRESS_SCALE * feature_error``, a time cost, a success reward and a failure cost:
+    ``progress_potential`` (a log of the feature error), a time cost, a success reward and
+    a failure cost:
 
-    - ``progress``: ``PROGRESS_SCALE * (previous_error - error)``; over an episode it sums
-      to ``PROGRESS_SCALE * (e_0 - e_T)``, whatever the path;
+    - ``progress``: ``progress_potential(error) - progress_potential(previous_error)``;
+      over an episode it sums to the potential's change, whatever the path, so it cannot
+      be farmed;
     - ``time``: ``-TIME_COST`` per step;
     - ``success``: ``+SUCCESS_REWARD`` on success;
     - ``failure``: ``-failure_cost(steps_left, failure_penalty)`` on a lost point or a joint
       limit (the episode ends there).
 
-    Quitting never pays: the return of any episode that carries on without failing is
-    at least ``PROGRESS_SCALE * (e_t - MAX_FEATURE_ERROR) - TIME_COST * steps_left`` from
-    step t, more than a failure at step t + 1 returns.
+    Quitting never pays: from step t, any episode that carries on without failing returns
+    at least ``-PROGRESS_RANGE - TIME_COST * steps_left`` beside the potential it starts
+    from, more than a failure at step t + 1 returns.
+
+    (A linear potential, 10 or 100 x the feature error, gave PPO 0 % success in 300k
+    steps on ``PinholeServo-v0``; this one 50/50 held-out episodes.)
 
     Args:
         previous_error: feature error before the step (image sizes).
@@ -240,7 +261,7 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
     """
     success, failed = np.asarray(success), np.asarray(failed)
     terms = {
-        "progress": PROGRESS_SCALE * (np.asarray(previous_error) - np.asarray(error)),
+        "progress": progress_potential(error) - progress_potential(previous_error),
         "time": np.full(np.shape(success), -TIME_COST),
         "success": np.where(success, SUCCESS_REWARD, 0.0),
         "failure": np.where(failed, -failure_cost(steps_left, failure_penalty), 0.0),

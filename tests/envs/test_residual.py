@@ -8,6 +8,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from vsgym.envs import RESIDUAL_ENV_ID
 from vsgym.envs.policies import AnalyticPolicy
+from vsgym.envs.task import failure_cost
 
 ERRORS = {"focal": 0.3, "depth": [0.1, -0.1, -0.1, 0.1]}
 
@@ -148,7 +149,7 @@ def test_failure_penalty_replaces_the_failure_term():
         done = term or trunc
     assert info["end_reason"] in ("lost_features", "joint_limit")
     steps_left = env.unwrapped.task.horizon - env.unwrapped.steps
-    assert info["reward_terms"]["failure"] == pytest.approx(-(40.0 + 20.0 + 0.01 * steps_left))
+    assert info["reward_terms"]["failure"] == pytest.approx(-failure_cost(steps_left, 40.0))
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     env.close()
 

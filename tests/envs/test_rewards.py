@@ -12,7 +12,7 @@ import pytest
 
 import vsgym.envs  # noqa: F401
 from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, ZOOM_CONTROL_ID
-from vsgym.envs.task import failure_cost, servo_reward
+from vsgym.envs.task import failure_cost, progress_potential, servo_reward
 
 QUIT_KWARGS = {RESIDUAL_ENV_ID: {"base": "none", "residual_scale": 1.0}}
 
@@ -66,10 +66,12 @@ def test_servo_reward_bound_holds_for_every_carry_on():
         t = int(rng.integers(1, horizon))
         e_prev = rng.uniform(0, 2)
         quit_ = servo_reward(e_prev, 0.0, False, True, horizon - t)  # best case of a failure
-        worst_carry = 10.0 * (e_prev - 2.0) - 0.01 * (horizon - t + 1)
-        assert sum(quit_.values()) < worst_carry
+        worst = progress_potential(2.0) - progress_potential(e_prev) - 0.01 * (horizon - t + 1)
+        assert sum(quit_.values()) < worst
     e_prev, e = np.array([0.3, 0.3]), np.array([0.1, 0.5])
     terms = servo_reward(e_prev, e, [True, False], [False, True], 5)
-    np.testing.assert_allclose(terms["progress"], [2.0, -2.0])
+    expected = 3.0 * np.log((e_prev + 1e-3) / (e + 1e-3))
+    np.testing.assert_allclose(terms["progress"], expected)
     np.testing.assert_allclose(terms["failure"], [0.0, -failure_cost(5)])
     np.testing.assert_allclose(terms["success"], [10.0, 0.0])
+    assert failure_cost(0, 0.0) == pytest.approx(3.0 * np.log(2.001 / 0.001))
