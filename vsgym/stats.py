@@ -1,6 +1,6 @@
 """Statistics of evaluations shared by the studies: bootstrap intervals, a study's row.
 
-Pure numpy; randomness only through the caller's ``numpy.random.Generator``.
+Numpy and SciPy; randomness only through the caller's ``numpy.random.Generator``.
 """
 
 from __future__ import annotations
@@ -15,14 +15,33 @@ __all__ = ["median_ci", "paired_against", "summarize_evaluation"]
 def median_ci(values: Any, rng: np.random.Generator, n_boot: int = 2000) -> list[float]:
     """95 % percentile-bootstrap interval of the median of ``values``.
 
+    ``scipy.stats.bootstrap`` (``method="percentile"``) with ``n_boot`` resamples drawn
+    from ``rng``: the same generator state gives the same interval. A single value has
+    the degenerate interval [value, value] (SciPy needs two).
+
     Args:
-        values: the sample (1-D).
+        values: the sample (1-D, finite).
         rng: the generator of the resampling.
-        n_boot: bootstrap resamples.
+        n_boot: bootstrap resamples (>= 1).
+
+    Raises:
+        ValueError: if ``values`` is empty, not 1-D or not finite, or ``n_boot`` < 1.
     """
+    from scipy.stats import bootstrap
+
     values = np.asarray(values, dtype=float)
-    boots = np.median(rng.choice(values, (n_boot, len(values))), axis=1)
-    return [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))]
+    if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
+        raise ValueError(
+            f"median_ci needs a non-empty 1-D finite sample, got shape {values.shape}"
+        )
+    if isinstance(n_boot, bool) or not isinstance(n_boot, int | np.integer) or n_boot < 1:
+        raise ValueError(f"n_boot must be an integer >= 1, got {n_boot!r}")
+    if values.size == 1:
+        return [float(values[0])] * 2
+    res = bootstrap(
+        (values,), np.median, n_resamples=n_boot, method="percentile", rng=rng, vectorized=True
+    )
+    return [float(res.confidence_interval.low), float(res.confidence_interval.high)]
 
 
 def summarize_evaluation(

@@ -13,6 +13,30 @@ def test_median_ci_is_seeded_and_brackets_the_median():
     assert median_ci(x, np.random.default_rng(1)) == [lo, hi]
 
 
+def test_median_ci_agrees_with_the_textbook_percentile_bootstrap():
+    # the hand-written percentile bootstrap it replaced: same method, other draws
+    x = np.random.default_rng(2).lognormal(0.0, 0.5, 200)
+    boots = np.median(np.random.default_rng(3).choice(x, (20000, x.size)), axis=1)
+    ref = np.percentile(boots, [2.5, 97.5])
+    got = median_ci(x, np.random.default_rng(4), n_boot=20000)
+    assert np.allclose(got, ref, atol=0.05 * (ref[1] - ref[0]))
+    # the asymptotic interval of the median, 1.96 sqrt(pi/2) sigma/sqrt(n), sets the width
+    width = 2 * 1.96 * np.sqrt(np.pi / 2) * 1.0 / np.sqrt(400)
+    y = np.random.default_rng(5).normal(0.0, 1.0, 400)
+    lo, hi = median_ci(y, np.random.default_rng(6))
+    assert 0.7 * width < hi - lo < 1.3 * width
+
+
+def test_median_ci_edge_cases_and_bad_input():
+    assert median_ci([2.5], np.random.default_rng(0)) == [2.5, 2.5]
+    assert median_ci([1.0, 1.0, 1.0], np.random.default_rng(0)) == [1.0, 1.0]
+    for bad in ([], [1.0, np.nan], [[1.0, 2.0]]):
+        with pytest.raises(ValueError, match="finite sample"):
+            median_ci(bad, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="n_boot"):
+        median_ci([1.0, 2.0], np.random.default_rng(0), n_boot=0)
+
+
 def test_summarize_evaluation_reads_the_episodes():
     def episode(errors, focal, success):
         return SimpleNamespace(
