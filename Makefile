@@ -6,7 +6,7 @@ PIP    := $(BIN)/python -m pip --disable-pip-version-check
 # torch, when an extra needs it, must be the CPU build on local disk: install
 # torch==2.13.0 before `.[train]`, never a bare `torch`.
 
-.PHONY: demo test lint bench figures clean zoom-agent zoom-tune zoom-study
+.PHONY: demo test lint docs bench figures clean zoom-agent zoom-tune zoom-study
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,12 @@ $(VENV)/.envs: pyproject.toml | $(BIN)/python
 # torch first: the CPU build on local disk, so that stable-baselines3 does not pull CUDA
 $(VENV)/.dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -e '.[envs,train,dev,ray]'
+	$(PIP) install -q -e '.[envs,train,dev,ray,docs]'
+	touch $@ $(VENV)/.core $(VENV)/.envs $(VENV)/.docs
+
+# the site's build needs the envs: each env id's page shows the spaces of gym.make(id)
+$(VENV)/.docs: pyproject.toml | $(BIN)/python
+	$(PIP) install -q -e '.[envs,docs]'
 	touch $@ $(VENV)/.core $(VENV)/.envs
 
 # The main job: one episode of the fisheye env, sphere features detected on the image.
@@ -33,6 +38,10 @@ demo: $(VENV)/.envs
 	$(BIN)/vsgym servo --target square --features points --camera pinhole --seed 0 \
 		--out runs/demo/freecam --json runs/demo/freecam/summary.json
 
+# The documentation site into build/site; --strict: a broken link or reference fails.
+docs: $(VENV)/.docs
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
 lint: $(VENV)/.dev
 	$(BIN)/ruff check .
 
@@ -40,7 +49,7 @@ test: $(VENV)/.dev lint
 	$(BIN)/pytest -q
 
 # The shipped zoom agent (envs/models/zoom_agent.json records this command and its run),
-# then the comparison of the README ("Learned zoom control") on 200 held-out seeds.
+# then the comparison of docs/reproductions/zoom-control.md on 200 held-out seeds.
 zoom-agent: $(VENV)/.dev
 	$(BIN)/vsgym train --env vsgym/ZoomControl-v0 --algo ppo --seed 0 --log-folder runs/zoom-train \
 		--eval-freq 20000 --eval-episodes 20 --save-freq 10000
@@ -69,7 +78,7 @@ bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_zoom_detection.py
 	.venv-bench/bin/python benchmarks/bench_parallel.py
 
-# The README's figures, regenerated from the commands that produce them.
+# The figures under docs/, regenerated from the commands that produce them.
 figures: $(VENV)/.envs
 	$(BIN)/vsgym servo --target square --camera pinhole --seed 0 --out runs/figures/pinhole
 	$(BIN)/vsgym servo --target tahri6 --camera unified --xi 1.71 --seed 0 --out runs/figures/unified

@@ -73,7 +73,7 @@ env = gym.make("vsgym.envs:{env_id}")  # the module prefix registers the ids
 obs, info = env.reset(seed=0)
 ```
 
-| | |
+| registration | |
 |---|---|
 {table}
 
@@ -97,7 +97,8 @@ The docstring of [`{qualname}`](../api/envs.md) ({sections}):
 
 # API pages: (file, title, package folder in the copied tree, intro)
 API_PAGES = (
-    ("api/core.md", "Core (vsgym)", "vsgym", "Pure numpy and SciPy; never imports pybullet, gymnasium or torch."),
+    ("api/core.md", "Core (vsgym)", "vsgym",
+     "Pure numpy and SciPy; never imports pybullet, gymnasium or torch."),
     ("api/controllers.md", "Controllers (vsgym.controllers)", "vsgym/controllers",
      "Features, interaction matrices, control laws, zoom laws, robustness analysis, studies."),
     ("api/envs.md", "Environments (vsgym.envs)", "vsgym/envs",
@@ -144,7 +145,8 @@ class _KnownDocstringWarnings(logging.Filter):
     """Lets --strict pass on one known griffe complaint, and on nothing else.
 
     ``ZoomControlEnv``'s Args list a group of names that wraps onto a second line
-    ("difficulty, focal_error, ...,\n success_rotation, render_mode: as for ServoEnv");
+    ("difficulty, focal_error, ..., success_rotation, render_mode: as for ServoEnv",
+    broken after "success_translation,");
     griffe cannot split it, but the text renders. Any other griffe warning still fails
     the build. Remove this when that docstring puts the group on one line.
     """
