@@ -31,7 +31,7 @@ def driver():
     browser, chromedriver = _browser_paths()
     if not (browser and chromedriver):
         reason = f"headless Chromium needed (chromium: {browser}, chromedriver: {chromedriver})"
-        if os.environ.get("CI", "").lower() == "true":
+        if os.environ.get("CI", "").lower() in {"true", "1", "yes"}:
             pytest.fail(f"{reason}: CI must run the browser test (.ci/run installs them)")
         pytest.skip(f"{reason}; apt-get install chromium chromium-driver")
     from selenium import webdriver

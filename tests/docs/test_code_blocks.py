@@ -1,6 +1,8 @@
 """Every code block of the README (and of the getting-started and package pages) runs.
 
-Python blocks run as written, each in a fresh interpreter in an empty folder. Bash
+Python blocks run as written, a page's blocks in order in one fresh interpreter (they
+build on each other, as a reader runs them), in an empty folder; the Python blocks of
+the usage and environment pages run too. Bash
 blocks run line by line (continuations joined, comments dropped) in an empty folder
 with the venv's `vsgym` on the PATH, except the commands of ``CHEAP``, which would run
 the test suite inside itself or install packages: each has a named stand-in that
@@ -22,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 PAGES = ("README.md", "docs/getting-started.md", "docs/pypi.md")
+PYTHON_PAGES = PAGES + ("docs/usage.md", "docs/envs/index.md")
 EXTRAS = set(importlib.metadata.metadata("vsgym").get_all("Provides-Extra"))
 
 
@@ -91,10 +94,10 @@ def _bash_cases():
 
 
 def _python_cases():
-    for page in PAGES:
-        for i, (lang, code) in enumerate(blocks(page)):
-            if lang == "python":
-                yield pytest.param(code, id=f"{page}:{i}")
+    for page in PYTHON_PAGES:
+        code = "\n".join(code for lang, code in blocks(page) if lang == "python")
+        if code:
+            yield pytest.param(code, id=page)
 
 
 def test_the_pages_only_have_runnable_or_plain_text_blocks():
