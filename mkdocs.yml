@@ -39,6 +39,8 @@ plugins:
         python:
           paths: [build/docs-api]
           options:
+            extensions:
+              - docs/hooks/griffe_lists.py:MarkdownLists
             docstring_style: google
             docstring_options:
               warn_unknown_params: false

@@ -86,3 +86,12 @@ def test_api_reference_covers_every_public_module(site):
     assert "ServoEnv" in text and "ObservationLayout" in text
     controllers = page_text(site / "api" / "controllers" / "index.html")
     assert "vsgym.controllers.ibvs" in controllers and "IBVS" in controllers
+
+
+def test_indented_docstring_lists_become_markdown_lists_and_sections_stay():
+    from griffe_lists import markdown_lists
+
+    doc = "**Reward**, per step:\n    - a: one\n      more\n    - b: two\nText.\n\nArgs:\n    x: y."
+    assert markdown_lists(doc) == (
+        "**Reward**, per step:\n\n- a: one\n  more\n- b: two\n\nText.\n\nArgs:\n    x: y."
+    )
