@@ -18,6 +18,8 @@ import re
 import shutil
 from pathlib import Path
 
+from mkdocs.plugins import event_priority
+
 ROOT = Path(__file__).resolve().parents[2]
 API_SOURCES = ROOT / "build" / "docs-api"
 ENV_NAV_TITLE = "Environments"
@@ -156,6 +158,8 @@ class _KnownDocstringWarnings(logging.Filter):
         return not ("zoom_control.py" in msg and "Failed to get 'name: description' pair" in msg)
 
 
+# before mkdocstrings' own on_config, which keeps only the `paths` that exist by then
+@event_priority(100)
 def on_config(config):
     """Copy the sources into one ``vsgym`` tree; add the env pages to the nav."""
     import vsgym.envs

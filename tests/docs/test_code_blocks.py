@@ -112,11 +112,13 @@ def test_the_pages_only_have_runnable_or_plain_text_blocks():
 def test_bash_command_runs(cmd, tmp_path):
     if cmd in CHEAP:
         CHEAP[cmd](tmp_path)
-    elif shlex.split(cmd)[0] == "pip" or " -m pip " in cmd or "/pip install" in cmd:
+        return
+    if cmd.startswith("python3 -m venv"):
+        run(cmd.split("&&")[0], tmp_path)  # the venv itself is cheap to make
+        assert (tmp_path / ".venv/bin/python").exists()
+    if shlex.split(cmd)[0] == "pip" or "pip install" in cmd:
         pip_install(cmd)
-        if cmd.startswith("python3 -m venv"):
-            run(cmd.split("&&")[0], tmp_path)  # the venv itself is cheap to make
-    else:
+    elif not cmd.startswith("python3 -m venv"):
         assert shlex.split(cmd)[0] == "vsgym", f"add a stand-in for {cmd!r} to CHEAP"
         run(cmd, tmp_path)
 
