@@ -16,7 +16,14 @@ SECTIONS = re.compile(r"^(Args|Arguments|Returns|Yields|Raises|Attributes|Exampl
 
 
 def markdown_lists(text: str) -> str:
-    """Dedent each 4-space-indented bullet block that follows a non-section line."""
+    """Dedent each 4-space-indented bullet block that follows a non-section line.
+
+    Args:
+        text: a docstring, already cleaned (``inspect.cleandoc``).
+
+    Returns:
+        The docstring with those blocks as Markdown lists.
+    """
     lines = text.split("\n")
     out: list[str] = []
     i = 0
@@ -27,10 +34,15 @@ def markdown_lists(text: str) -> str:
         starts_list = i < len(lines) and lines[i].startswith("    - ")
         if line.rstrip().endswith(":") and not SECTIONS.match(line.strip()) and starts_list:
             out.append("")
-            while i < len(lines) and lines[i].startswith("    ") and lines[i].strip():
+            # items ("    - ") and their continuations ("      ")
+            while i < len(lines) and lines[i].startswith(("    - ", "      ")):
                 out.append(lines[i][4:])
                 i += 1
             out.append("")
+            # a closing sentence at the list's indent is a paragraph after it
+            while i < len(lines) and lines[i].startswith("    ") and lines[i].strip():
+                out.append(lines[i][4:])
+                i += 1
     return "\n".join(out)
 
 

@@ -95,6 +95,8 @@ def test_indented_docstring_lists_become_markdown_lists_and_sections_stay():
     assert markdown_lists(doc) == (
         "**Reward**, per step:\n\n- a: one\n  more\n- b: two\n\nText.\n\nArgs:\n    x: y."
     )
+    closing = "Terms:\n    - a: one\n    - b: two\n    No term is c.\nNext."
+    assert markdown_lists(closing) == "Terms:\n\n- a: one\n- b: two\n\nNo term is c.\nNext."
 
 
 def test_only_the_one_known_griffe_warning_is_let_through_strict():
