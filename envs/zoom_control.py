@@ -332,9 +332,9 @@ class ZoomControlEnv(ServoEnv):
         detection: "rendered" (colour blobs on the rendered image) or "fast" (the discs
             rasterized through the camera model, ``vsgym.envs.raster``: the same pixels
             without rendering, for training; evaluate on "rendered").
-        difficulty, focal_error, depth_error, control, success_translation,
-            success_rotation, render_mode, render_view, render_width, render_height: as
-            for ``ServoEnv``.
+        difficulty, focal_error, depth_error, control: as for ``ServoEnv``.
+        success_translation, success_rotation: as for ``ServoEnv``.
+        render_mode, render_view, render_width, render_height: as for ``ServoEnv``.
 
     Version history: v0, first release.
     """

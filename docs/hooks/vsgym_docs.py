@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import inspect
-import logging
 import re
 import shutil
 from pathlib import Path
@@ -143,28 +142,12 @@ def api_page(title: str, folder: str, intro: str) -> str:
     return "\n".join(blocks)
 
 
-class _KnownDocstringWarnings(logging.Filter):
-    """Lets --strict pass on one known griffe complaint, and on nothing else.
-
-    ``ZoomControlEnv``'s Args list a group of names that wraps onto a second line
-    ("difficulty, focal_error, ..., success_rotation, render_mode: as for ServoEnv",
-    broken after "success_translation,");
-    griffe cannot split it, but the text renders. Any other griffe warning still fails
-    the build. Remove this when that docstring puts the group on one line.
-    """
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        msg = record.getMessage()
-        return not ("zoom_control.py" in msg and "Failed to get 'name: description' pair" in msg)
-
-
 # before mkdocstrings' own on_config, which keeps only the `paths` that exist by then
 @event_priority(100)
 def on_config(config):
     """Copy the sources into one ``vsgym`` tree; add the env pages to the nav."""
     import vsgym.envs
 
-    logging.getLogger("mkdocs.plugins.griffe").addFilter(_KnownDocstringWarnings())
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.zip", "*.json", "*.yml")
     shutil.rmtree(API_SOURCES, ignore_errors=True)
     shutil.copytree(ROOT / "vsgym", API_SOURCES / "vsgym", ignore=ignore)

@@ -97,17 +97,3 @@ def test_indented_docstring_lists_become_markdown_lists_and_sections_stay():
     )
     closing = "Terms:\n    - a: one\n    - b: two\n    No term is c.\nNext."
     assert markdown_lists(closing) == "Terms:\n\n- a: one\n- b: two\n\nNo term is c.\nNext."
-
-
-def test_only_the_one_known_griffe_warning_is_let_through_strict():
-    import logging
-
-    keep = vsgym_docs._KnownDocstringWarnings().filter
-
-    def record(msg):
-        return logging.LogRecord("mkdocs.plugins.griffe", logging.WARNING, "", 0, msg, (), None)
-
-    known = "build/docs-api/vsgym/envs/zoom_control.py:328: Failed to get 'name: description' pair"
-    assert not keep(record(known))
-    assert keep(record(known.replace("zoom_control", "servo_env")))
-    assert keep(record("build/docs-api/vsgym/envs/zoom_control.py:1: Parameter 'x' missing"))
