@@ -37,6 +37,8 @@ _SPECS = {
     "vsgym/PinholeServo-v0": {"camera": "pinhole"},
     "vsgym/ZoomServo-v0": {"camera": "pinhole", "zoom": True},
     "vsgym/FisheyeServo-v0": {"camera": "fisheye"},
+    # large rolls (up to 180 deg, as in Tahri et al.'s study): IBVS on points retreats
+    "vsgym/PinholeServoHard-v0": {"camera": "pinhole", "start_rotation": (10.0, 10.0, 180.0)},
     # a moving target (MovingTargetTask): track it, success judged at the horizon
     "vsgym/PinholeTrackServo-v0": {
         "camera": "pinhole",
@@ -64,6 +66,8 @@ ZOOM_CONTROL_HORIZON = 200
 """ZoomControl's default ``horizon``."""
 register(id=ZOOM_CONTROL_ID, entry_point="vsgym.envs.zoom_control:ZoomControlEnv")
 
+HARD_ENV_ID = "vsgym/PinholeServoHard-v0"
+"""The pinhole servo env with large start rolls (``start_rotation`` (10, 10, 180) deg)."""
 TRACK_ENV_ID = "vsgym/PinholeTrackServo-v0"
 """The moving-target servo env (``vsgym.envs.task.MovingTargetTask``)."""
 

@@ -100,6 +100,7 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         success_rotation=a["success_rotation"],
         failure_penalty=a["failure_penalty"],
         horizon=a["horizon"],
+        start_rotation=a["start_rotation"],
     )
     if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
         task: ServoTask = MovingTargetTask(
@@ -165,7 +166,10 @@ class ServoEnv(gym.Env, EzPickle):
 
     **Start**: the goal pose displaced by a random translation (normal, std 0.05 m x
     ``difficulty``) and rotation (tilt up to 10 deg x ``difficulty``, roll up to 30 deg x
-    ``difficulty``), redrawn until every point is visible and the arm reaches it.
+    ``difficulty``; ``start_rotation``), redrawn until every point is visible and the arm
+    reaches it. ``vsgym/PinholeServoHard-v0`` draws the roll up to 180 deg, the large
+    rotations of Tahri et al.'s study, where IBVS on points retreats along the optical
+    axis and fails (the camera-retreat problem).
     Calibration errors (``focal_error``, ``pp_error``, ``xi_error``) and per-point depth
     errors (``depth_error``) are drawn uniformly in +-range each episode and define the
     nominal model (``nominal_model``, an ``EpisodeModel``) that analytic controllers must
@@ -209,6 +213,8 @@ class ServoEnv(gym.Env, EzPickle):
         feature_source: "true", "detected" or "raster".
         obs_mode: "features", "image" or "dict".
         difficulty: scale of the random start displacement.
+        start_rotation: largest start rotation (tilt, tilt, roll), deg, times
+            ``difficulty``.
         pixel_noise: std of the noise on the features, px.
         focal_error, pp_error, xi_error, depth_error: half-ranges of the per-episode
             calibration errors (relative, px, absolute, relative).
@@ -258,6 +264,7 @@ class ServoEnv(gym.Env, EzPickle):
         feature_source: FeatureSource = "true",
         obs_mode: ObsMode = "features",
         difficulty: float = 1.0,
+        start_rotation: tuple[float, float, float] = (10.0, 10.0, 30.0),
         pixel_noise: float = 0.0,
         focal_error: float = 0.0,
         pp_error: float = 0.0,

@@ -288,6 +288,8 @@ class ServoTask:
             "exact" (the exact projection at the goal, whatever the feature source).
         horizon: steps per episode (the episode is truncated there; the failure cost
             counts the steps left to it).
+        start_rotation: largest start rotation (tilt about x, tilt about y, roll about
+            the optical axis), deg, times ``difficulty``.
     """
 
     def __init__(
@@ -303,6 +305,7 @@ class ServoTask:
         failure_penalty: float = 10.0,
         reference: str = "measured",
         horizon: int = 300,
+        start_rotation: tuple[float, float, float] = (10.0, 10.0, 30.0),
     ) -> None:
         choice("target", target, TARGET_NAMES)
         self.reference = choice("reference", reference, ("measured", "exact"))
@@ -318,6 +321,12 @@ class ServoTask:
         if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon <= 0:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         self.horizon = int(horizon)
+        rot = np.asarray(start_rotation, dtype=float)
+        if rot.shape != (3,) or not np.all(np.isfinite(rot)) or np.any(rot < 0):
+            raise ValueError(
+                f"start_rotation must be three non-negative angles (deg), got {start_rotation!r}"
+            )
+        self.start_rotation = np.deg2rad(rot)
         base = get_target(target)
         s = finite_scalar("target_scale", target_scale, positive=True)
         desired = base.desired_pose.copy()
@@ -370,15 +379,16 @@ class ServoTask:
         """Joint angles of a start pose: the goal displaced at random, in view and reachable.
 
         Translation normal with std 0.05 m x ``difficulty``; rotation vector uniform in
-        +-(10, 10, 30) deg x ``difficulty`` (tilt, tilt, roll); redrawn until every point
-        is visible through ``sensor.camera`` and the arm reaches it.
+        +-``start_rotation`` x ``difficulty`` (tilt, tilt, roll; default (10, 10, 30) deg);
+        redrawn until every point is visible through ``sensor.camera`` and the arm
+        reaches it.
 
         Raises:
             RuntimeError: no such pose in 200 draws.
         """
         d, goal = self.difficulty, self.goal_pose()
         for _ in range(200):
-            rv = rng.uniform(-1, 1, 3) * np.deg2rad([10.0, 10.0, 30.0]) * d
+            rv = rng.uniform(-1, 1, 3) * self.start_rotation * d
             T = goal @ pose_from_rotvec(rv, rng.normal(0.0, 0.05 * d, 3))
             if not sensor.camera.visible(sensor.points_in_camera(T)).all():
                 continue

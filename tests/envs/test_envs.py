@@ -29,6 +29,7 @@ def test_ids_end_their_episodes_at_their_own_horizon():
         "vsgym/PinholeServo-v0",
         "vsgym/ZoomServo-v0",
         "vsgym/FisheyeServo-v0",
+        "vsgym/PinholeServoHard-v0",
         "vsgym/PinholeTrackServo-v0",
     }
     assert set(SERVO_ENV_IDS) == servo
