@@ -76,3 +76,47 @@ SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
 """The servo envs (twist actions, every ``obs_mode``; analytic controllers act on them)."""
 ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
 """Every registered environment id."""
+
+# -- the ids of the shipped models' env settings -------------------------------------------
+# A model loads and runs on ``gym.make(id)`` of the id its record names, and ``vsgym train
+# --env ID`` trains exactly ``gym.make(ID)``: settings a model needs are an id of their own.
+# Each is a variant of a registered id (same entry point, time limit and arguments, plus
+# the ones below), so it follows whatever its base registers.
+
+from gymnasium.envs.registration import registry as _registry  # noqa: E402
+
+
+def _register_variant(new_id: str, base_id: str, **kwargs) -> str:
+    base = _registry[base_id]
+    register(
+        id=new_id,
+        entry_point=base.entry_point,
+        max_episode_steps=base.max_episode_steps,
+        kwargs={**base.kwargs, **kwargs},
+    )
+    return new_id
+
+
+RESIDUAL_ERROR_GAIN_ID = _register_variant(
+    "vsgym/ResidualServoErrorGain-v0",
+    RESIDUAL_ENV_ID,
+    base="points",
+    failure_penalty=40.0,
+    error_gain=50.0,
+)
+"""The residual env of ``training/models/residual-points-ppo.zip``: the points controller
+as base, its feature error observed times 50, a failure penalty of 40."""
+RESIDUAL_NO_BASE_ID = _register_variant(
+    "vsgym/ResidualServoNoBase-v0", RESIDUAL_ENV_ID, base="none", residual_scale=1.0
+)
+"""Pure RL on the residual env (no base controller, a full unit twist per action): the env
+of ``training/models/rl-ppo.zip``."""
+ZOOM_CONTROL_FAST_ID = _register_variant(
+    "vsgym/ZoomControlFast-v0", ZOOM_CONTROL_ID, detection="fast"
+)
+"""``vsgym/ZoomControl-v0`` on the fast detection path (``vsgym.envs.raster``, no
+rendering): the training env of the shipped zoom agent ``envs/models/zoom_agent.zip``
+(evaluated on rendered images, ``vsgym/ZoomControl-v0``)."""
+
+MODEL_ENV_IDS: tuple[str, ...] = (RESIDUAL_ERROR_GAIN_ID, RESIDUAL_NO_BASE_ID, ZOOM_CONTROL_FAST_ID)
+"""The variants registered for shipped models (``vsgym train`` and ``evaluate`` take them)."""

@@ -380,11 +380,13 @@ ZOOM_AGENT_MODEL = MODELS_DIR / "zoom_agent.zip"
 
 
 class ModelPolicy:
-    """A trained SB3 model as a policy of the env it was trained on.
+    """A trained SB3 (or sb3-contrib) model as a policy of an env.
 
-    The algorithm is the one its record names: ``algo`` in ``<model>.json`` beside the zip
-    (the shipped models' records) or in ``args.yml`` of its ``vsgym train`` run folder;
-    without a record, each algorithm of ``vsgym.training.algorithms`` is tried in turn.
+    Any model of ``vsgym.training.algorithms.ALGORITHMS`` (PPO, SAC, TQC, A2C, TD3, DDPG,
+    TRPO, ARS, CrossQ). The algorithm is the one its record names (``algo`` in
+    ``<model>.json`` beside the zip, as the shipped models and ``vsgym train`` runs have,
+    or in ``args.yml`` of its run folder), else the one the zip's saved data tells
+    (``vsgym.training.algorithms.algorithm_of_model``).
 
     Args:
         model: path of an SB3 model zip.
@@ -405,54 +407,53 @@ class ModelPolicy:
         self._model = None
 
     @property
-    def algorithm(self) -> str | None:
-        """The algorithm's name from the model's record, or None without one."""
-        record = self.path.with_suffix(".json")
-        if record.is_file():
-            import json
+    def algorithm(self) -> str:
+        """The algorithm's lower-case name (record, run folder, else the zip's data).
 
-            return json.loads(record.read_text(encoding="utf-8")).get("algo")
-        args = self.path.parent / "args.yml"
-        if args.is_file():
-            import yaml
+        Raises:
+            ValueError: a zip that is no SB3 model of a known algorithm.
+        """
+        # the registry lives with training; a model needs the [train] extra anyway
+        from vsgym.training.algorithms import algorithm_of_model
 
-            return (yaml.safe_load(args.read_text(encoding="utf-8")) or {}).get("algo")
-        return None
+        return algorithm_of_model(self.path)
 
     @property
     def model(self):
         """The SB3 model, loaded on first use (so that the policy pickles to workers)."""
         if self._model is None:
-            # the registry lives with training; a model needs the [train] extra anyway
-            from vsgym.training.algorithms import ALGORITHMS, get_algorithm
+            from vsgym.training.algorithms import load_model
 
-            name = self.algorithm
-            if name is not None:
-                self._model = get_algorithm(name).sb3_class().load(self.path, device="cpu")
-                return self._model
-            for algo in ALGORITHMS.values():
-                try:
-                    self._model = algo.sb3_class().load(self.path, device="cpu")
-                    break
-                except (ValueError, KeyError, RuntimeError, TypeError):
-                    continue
-            else:
-                raise ValueError(
-                    f"{self.path} is none of {', '.join(ALGORITHMS)} and has no record"
-                )
+            self._model = load_model(self.path, algo=self.algorithm)
         return self._model
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_model": None}
 
     def reset(self, env) -> None:
-        """Check that the model fits the env's spaces."""
-        space = env.observation_space
-        if self.model.observation_space.shape != space.shape:
-            raise ValueError(
-                f"the model {self.path} expects observations of shape "
-                f"{self.model.observation_space.shape}, the env gives {space.shape}"
-            )
+        """Check that the model fits the env's spaces (observations and actions)."""
+        for what in ("observation", "action"):
+            mine = getattr(self.model, f"{what}_space").shape
+            theirs = getattr(env, f"{what}_space").shape
+            if mine != theirs:
+                spec = getattr(env, "spec", None)
+                env_name = f"the env {spec.id}" if spec is not None else "the env"
+                raise ValueError(
+                    f"the model {self.path} expects {what}s of shape {mine}, {env_name} "
+                    f"gives {theirs}{self._record_hint()}"
+                )
+
+    def _record_hint(self) -> str:
+        """Where its record names the env id the model runs on, that id."""
+        record = self.path.with_suffix(".json")
+        if record.is_file():
+            import json
+
+            meta = json.loads(record.read_text(encoding="utf-8"))
+            env_id = meta.get("env_id") or meta.get("env")
+            if env_id:
+                return f" (its record {record.name} names the env {env_id})"
+        return ""
 
     def __call__(self, obs) -> np.ndarray:
         """The model's action for ``obs``."""
@@ -464,7 +465,8 @@ class ZoomAgent(ModelPolicy):
     """A trained SB3 zoom agent as a policy of ``vsgym/ZoomControl-v0``.
 
     Args:
-        model: path of an SB3 model zip (PPO or SAC); default the shipped agent.
+        model: path of an SB3 model zip (any algorithm of ``ModelPolicy``); default the
+            shipped agent.
         deterministic: use the mean action (the evaluation convention).
 
     Raises:
@@ -502,6 +504,14 @@ ZOOM_POLICIES: tuple[str, ...] = (
 """Policies of ``vsgym/ZoomControl-v0`` (the env's invariant controller positions)."""
 
 
+def _same_entry_point(env_id: str, family: str) -> bool:
+    """``env_id`` is ``family`` or a variant of it (``vsgym.envs.MODEL_ENV_IDS``)."""
+    from gymnasium.envs.registration import registry
+
+    spec = registry.get(env_id)
+    return spec is not None and spec.entry_point == registry[family].entry_point
+
+
 def make_policy(
     name: str,
     env_id: str,
@@ -528,15 +538,17 @@ def make_policy(
     Raises:
         ValueError: an unknown name, or a policy that does not drive that env.
     """
-    zoom_env = env_id == "vsgym/ZoomControl-v0"
+    zoom_env = _same_entry_point(env_id, "vsgym/ZoomControl-v0")  # or a variant of it
     kwargs = dict(policy_kwargs or {})
     if name == "model":
         if model is None:
             raise ValueError("controller 'model' needs a model zip (--model PATH)")
         return ModelPolicy(model, **kwargs)
     if name == "zero":
-        if env_id != "vsgym/ResidualServo-v0":
-            raise ValueError(f"controller 'zero' is for vsgym/ResidualServo-v0, not {env_id}")
+        if not _same_entry_point(env_id, "vsgym/ResidualServo-v0"):
+            raise ValueError(
+                f"controller 'zero' is for vsgym/ResidualServo-v0 (and its variants), not {env_id}"
+            )
         return ZeroAction()
     if name in ZOOM_POLICIES:
         if not zoom_env:
@@ -560,9 +572,9 @@ def make_policy(
         )
     if model is not None:
         raise ValueError(f"--model is for 'model' and zoom-agent, not for {name!r}")
-    if env_id == "vsgym/ResidualServo-v0":
+    if _same_entry_point(env_id, "vsgym/ResidualServo-v0"):
         raise ValueError(
-            "vsgym/ResidualServo-v0 takes a correction: controller 'zero' (its base alone) "
+            f"{env_id} takes a correction: controller 'zero' (its base alone) "
             f"or 'model', not {name!r}"
         )
     if kwargs:

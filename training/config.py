@@ -5,6 +5,15 @@ env; an env's entry overrides the default key by key. Files are read with
 ``yaml.safe_load`` and every value is checked against its field: unknown keys raise
 ``ValueError`` naming them, and nothing is ever ``eval``-ed. Learning-rate and clip-range
 schedules are written ``lin_<initial>``; activation functions by name (``ACTIVATIONS``).
+
+A file holds hyperparameters only, never env settings: an ``env_kwargs`` entry is refused,
+so that ``vsgym train --env X`` trains exactly ``gym.make(X)`` plus the ``--env-kwargs``
+typed on the command line (an env a model needs is a registered id of its own, see
+``vsgym.envs.MODEL_ENV_IDS``). The shipped files are also valid for rl-baselines3-zoo
+(``python -m rl_zoo3.train -conf training/hyperparams/ppo.yml``): every env entry is
+complete on its own (it merges ``default:`` with YAML's ``<<: *default``, which
+``yaml.safe_load`` resolves, so both tools read the same values), and ``activation_fn`` is
+left at SB3's default, since rl-zoo3 hands a policy_kwargs mapping to SB3 unchanged.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from vsgym.training.algorithms import ALGOS, get_algorithm
+from vsgym.training.algorithms import ALGOS, get_algorithm, trainable_algorithm
 
 __all__ = [
     "ALGOS",
@@ -25,6 +34,7 @@ __all__ = [
     "PolicyConfig",
     "PPOConfig",
     "SACConfig",
+    "TQCConfig",
     "LinearSchedule",
     "load_hyperparams",
     "make_config",
@@ -34,7 +44,7 @@ __all__ = [
     "apply_overrides",
 ]
 
-Algo = Literal["ppo", "sac"]
+Algo = Literal["ppo", "sac", "tqc"]
 ACTIVATIONS: tuple[str, ...] = ("tanh", "relu", "elu", "leaky_relu", "gelu", "silu")
 _LIN = re.compile(r"^lin_([0-9.eE+-]+)$")
 
@@ -53,10 +63,11 @@ class LinearSchedule:
         return progress_remaining * self.initial
 
 
-def _kind(kind: str, default: Any = None, factory: Any = None):
+def _kind(kind: str, default: Any = None, factory: Any = None, algos: tuple[str, ...] = ()):
+    meta = {"kind": kind, "algos": algos}  # algos: the only algorithms it belongs to
     if factory is not None:
-        return field(default_factory=factory, metadata={"kind": kind})
-    return field(default=default, metadata={"kind": kind})
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -65,18 +76,20 @@ class PolicyConfig:
 
     Attributes:
         net_arch: hidden layer sizes shared by actor and critic, or a mapping of
-            ``pi``/``vf`` (PPO) or ``pi``/``qf`` (SAC) to sizes.
+            ``pi``/``vf`` (PPO) or ``pi``/``qf`` (SAC, TQC) to sizes.
         activation_fn: a name of ``ACTIVATIONS``.
         log_std_init: initial log standard deviation of the Gaussian policy.
         ortho_init: orthogonal initialisation (PPO only).
-        n_critics: number of Q networks (SAC only).
+        n_critics: number of Q networks (SAC and TQC only).
+        n_quantiles: quantiles of each TQC critic (TQC only).
     """
 
     net_arch: Any = _kind("net_arch")
     activation_fn: str | None = _kind("activation", None)
     log_std_init: float | None = _kind("float?", None)
-    ortho_init: bool | None = _kind("bool?", None)
-    n_critics: int | None = _kind("int?", None)
+    ortho_init: bool | None = _kind("bool?", None, algos=("ppo",))
+    n_critics: int | None = _kind("int+?", None, algos=("sac", "tqc"))
+    n_quantiles: int | None = _kind("int+?", None, algos=("tqc",))
 
     def to_sb3(self) -> dict[str, Any]:
         """The ``policy_kwargs`` of an SB3 model (torch activation classes)."""
@@ -152,6 +165,13 @@ class SACConfig(_Common):
     use_sde_at_warmup: bool = _kind("bool", False)
 
 
+@dataclass(frozen=True)
+class TQCConfig(SACConfig):
+    """TQC hyperparameters (sb3-contrib's ``TQC``: SAC with truncated quantile critics)."""
+
+    top_quantiles_to_drop_per_net: int = _kind("int", 2)
+
+
 _NOT_MODEL_ARGS = ("n_timesteps", "n_envs", "policy", "env_kwargs", "policy_kwargs")
 
 
@@ -223,7 +243,7 @@ def _check_net_arch(where: str, value: Any, algo: str) -> Any:
     if value is None:
         return None
     if isinstance(value, Mapping):
-        allowed = {"pi", "vf"} if algo == "ppo" else {"pi", "qf"}
+        allowed = {"pi", "qf"} if get_algorithm(algo).off_policy else {"pi", "vf"}
         unknown = sorted(set(value) - allowed)
         if unknown:
             raise ValueError(
@@ -238,9 +258,11 @@ def _build(cls: type, values: Any, where: str, algo: str) -> Any:
         return values
     if not isinstance(values, Mapping):
         raise ValueError(f"{where} must be a mapping of hyperparameters, got {values!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    if cls is PolicyConfig:  # the algorithm-specific policy arguments
-        fields.pop("n_critics" if algo == "ppo" else "ortho_init")
+    fields = {  # less the arguments of other algorithms' policies
+        f.name: f
+        for f in dataclasses.fields(cls)
+        if not f.metadata["algos"] or algo in f.metadata["algos"]
+    }
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ValueError(
@@ -257,13 +279,13 @@ def make_config(algo: str, values: Mapping[str, Any], where: str = "hyperparamet
     Raises:
         ValueError: an unknown algorithm, an unknown key or a value of the wrong type.
     """
-    entry = get_algorithm(algo)
+    entry = trainable_algorithm(algo)
     return _build(entry.config_class, values, where, entry.name)
 
 
 def hyperparams_file(algo: str) -> Path:
     """The packaged ``hyperparams/<algo>.yml``."""
-    name = get_algorithm(algo).name
+    name = trainable_algorithm(algo).name
     return Path(str(resources.files("vsgym.training") / "hyperparams" / f"{name}.yml"))
 
 
@@ -271,13 +293,14 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
     """The merged config of ``env_id``: the file's ``default:`` entry, then the env's.
 
     Args:
-        algo: "ppo" or "sac".
+        algo: a name of ``ALGOS`` ("ppo", "sac", "tqc").
         env_id: a registered env id; an id without an entry gets the default.
         path: a yml file in the same layout (default: the packaged ``<algo>.yml``).
 
     Raises:
         ValueError: a file that is not a mapping of entries, an entry for an unregistered
-            env id, an unknown key or a bad value.
+            env id, an ``env_kwargs`` entry (env settings are the env id's and the
+            command line's, never a hyperparameter file's), an unknown key or a bad value.
     """
     import yaml
 
@@ -301,6 +324,13 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
     unknown = sorted(str(k) for k in data if k != "default" and k not in gymnasium.registry)
     if unknown:  # a misspelt id would silently leave its env on the defaults
         raise ValueError(f"{path}: entries for unregistered env ids: {', '.join(unknown)}")
+    hidden = sorted(str(k) for k, v in data.items() if "env_kwargs" in v)
+    if hidden:  # the env trained would not be gym.make(env_id)
+        raise ValueError(
+            f"{path}: env_kwargs in the entries {', '.join(hidden)}: a hyperparameter file "
+            "does not change the env; register an id with those arguments "
+            "(vsgym.envs) or type them with --env-kwargs"
+        )
     merged = dict(data.get("default", {}))
     merged.update(data.get(env_id, {}))
     return make_config(algo, merged, where=f"{path.name} [{env_id}]")

@@ -8,10 +8,16 @@ replaced by ``-``, ``n`` one more than the last run of that env and algo)::
     command.txt         the command lines, one per invocation
     tensorboard/<ALGO>_1/   TensorBoard events; a resumed run keeps writing here
     monitor/<rank>.monitor.csv   training episodes (continued on resume)
-    checkpoints/model_<steps>_steps.zip (+ model_replay_buffer_<steps>_steps.pkl, SAC)
-    evaluations.json    every evaluation on the held-out seeds
-    best_model.zip      the model of the best mean evaluation reward
+    checkpoints/model_<steps>_steps.zip (+ model_replay_buffer_<steps>_steps.pkl, SAC, TQC)
+    evaluations.json    every evaluation on the held-out seeds (steps, success rate,
+                        return, final errors, wall time) and the wall time of each
+                        invocation (``segments``): ``vsgym plot`` draws it
+    best_model.zip      the model of the best evaluation: success rate, then mean return
     model.zip           the final model
+    best_model.json, model.json   their records (``write_records``): env id, algorithm,
+                        command, budget, wall time, evaluations, hyperparameters
+    final_evaluation.json   the best model on the test seeds (``final_evaluation``), where
+                        the run asked for it (``vsgym train`` does, ``--final-episodes``)
 
 Every file is written atomically (temporary file and rename), so a run killed at any time
 leaves complete files behind; ``resume`` continues from the last checkpoint with the
@@ -23,9 +29,13 @@ taken from its checkpoint, or none), and the TensorBoard writer purges the later
 events (``purge_step``), so no abandoned step is counted twice.
 
 Seeds: training env ``k`` is seeded ``seed + k`` (``+ n_envs`` for each resume, so a
-resumed run does not replay its first episodes); the evaluation env is reseeded with
-``EVAL_SEED`` (held out, never a training seed) before every evaluation, so every
-evaluation runs the same episodes and the best model is chosen on equal terms.
+resumed run does not replay its first episodes); evaluation episode ``k`` is reset with
+``EVAL_SEED + k`` (held out, never a training seed), the protocol of ``vsgym evaluate``,
+so every evaluation runs the same episodes and the best model is chosen on equal terms;
+the final evaluation runs on ``TEST_SEED + k``, seeds neither training nor selection saw.
+
+The env trained is exactly ``gym.make(env_id, **env_kwargs)`` with the ``env_kwargs``
+given here (``--env-kwargs``): hyperparameter files hold no env settings.
 
 (Over 500 lines: the run folder, the checkpoints, the evaluation callback and the resume
 that truncates the logs all act on one run-folder layout.)
@@ -38,6 +48,7 @@ import os
 import re
 import shlex
 import sys
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -45,7 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from vsgym.io import atomic_write, write_json
-from vsgym.training.algorithms import get_algorithm
+from vsgym.training.algorithms import get_algorithm, trainable_algorithm
 from vsgym.training.config import (
     apply_overrides,
     config_to_dict,
@@ -56,6 +67,10 @@ from vsgym.training.config import (
 
 __all__ = [
     "EVAL_SEED",
+    "TEST_SEED",
+    "evaluate_model",
+    "final_evaluation",
+    "write_records",
     "TrainResult",
     "train",
     "make_env",
@@ -65,7 +80,9 @@ __all__ = [
 ]
 
 EVAL_SEED = 10_000
-"""The evaluation env's seed; training seeds must stay below it."""
+"""The first evaluation seed (episode k: ``EVAL_SEED + k``); training seeds stay below it."""
+TEST_SEED = 20_000
+"""The first seed of the final evaluation; the evaluation episodes stay below it."""
 
 _CKPT = re.compile(r"^model_(\d+)_steps\.zip$")
 
@@ -79,12 +96,14 @@ class TrainResult:
         model: the trained SB3 model.
         num_timesteps: environment steps done in total (over every resume).
         resumed_from: the checkpoint a resumed run started from, else None.
+        final_evaluation: the summary of ``final_evaluation`` where it ran, else None.
     """
 
     run_dir: Path
     model: Any
     num_timesteps: int
     resumed_from: Path | None = None
+    final_evaluation: dict[str, Any] | None = None
 
 
 def make_env(env_id: str, **kwargs: Any):
@@ -191,8 +210,8 @@ def _truncate_logs(run_dir: Path, steps: int, n_envs: int) -> dict[int, float]:
         kept_evals = [r for r in history if r["timesteps"] <= steps]
         if len(kept_evals) < len(history):
             best = None
-            for r in kept_evals:  # the callback's rule: the first strictly better
-                if best is None or r["mean_reward"] > best["mean_reward"]:
+            for r in kept_evals:  # the callback's rule
+                if _better(r, best):
                     best = r
             old = evaluations.get("best")
             if old is not None and old["timesteps"] > steps:  # its model was abandoned
@@ -208,6 +227,7 @@ def _truncate_logs(run_dir: Path, steps: int, n_envs: int) -> dict[int, float]:
                     )
                 else:
                     (run_dir / "best_model.zip").unlink(missing_ok=True)
+                    (run_dir / "best_model.json").unlink(missing_ok=True)
                     best = None
             evaluations.update(evaluations=kept_evals, best=best)
             write_json(record, evaluations)
@@ -242,6 +262,64 @@ def _save_checkpoint(model: Any, folder: Path) -> Path:
     return atomic_write(folder / f"model_{steps}_steps.zip", lambda tmp: model.save(tmp))
 
 
+def _better(record: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
+    """The selection rule of the best model: a higher success rate, then a higher return.
+
+    Strictly better only: among equal evaluations the first is kept.
+    """
+    if best is None:
+        return True
+    return (record["success_rate"], record["mean_reward"]) > (
+        best["success_rate"],
+        best["mean_reward"],
+    )
+
+
+def evaluate_model(model: Any, env: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """Run ``model`` deterministically for ``episodes`` episodes, episode k seeded ``seed + k``.
+
+    The protocol of ``vsgym evaluate`` (``vsgym.envs.evaluation.run_episode``, the suite's
+    one rollout loop, one seed per episode): the evaluations of a run at ``EVAL_SEED``
+    are what ``vsgym evaluate --model ... --seed 10000 --episodes <eval_episodes>`` gives.
+
+    Args:
+        model: an SB3 model.
+        env: the env, wrapped in ``gymnasium.wrappers.RecordEpisodeStatistics``.
+        episodes: number of episodes.
+        seed: the seed of episode 0.
+
+    Returns:
+        Mean and spread of the return, the success rate (``info["is_success"]``), the
+        median final pose errors, and each episode's return, length and success.
+    """
+    import numpy as np
+
+    from vsgym.envs.evaluation import run_episode
+
+    def policy(obs):
+        return model.predict(obs, deterministic=True)[0]
+
+    rewards, lengths, success, t_err, r_err = [], [], [], [], []
+    for k in range(episodes):
+        last = run_episode(env, policy, seed + k)[-1]
+        rewards.append(float(last["episode"]["r"]))
+        lengths.append(int(last["episode"]["l"]))
+        success.append(bool(last.get("is_success", False)))
+        t_err.append(float(last.get("pose_error_m", np.nan)))
+        r_err.append(float(last.get("rotation_error_deg", np.nan)))
+    return {
+        "mean_reward": float(np.mean(rewards)),
+        "std_reward": float(np.std(rewards)),
+        "mean_ep_length": float(np.mean(lengths)),
+        "success_rate": float(np.mean(success)),
+        "median_final_translation_error_m": float(np.median(t_err)),
+        "median_final_rotation_error_deg": float(np.median(r_err)),
+        "episode_rewards": rewards,
+        "episode_lengths": lengths,
+        "episode_success": success,
+    }
+
+
 def _callbacks(
     run_dir: Path,
     eval_env: Any,
@@ -250,11 +328,15 @@ def _callbacks(
     eval_episodes: int,
     n_envs: int,
     evaluations: dict[str, Any],
+    clock: Any,
+    on_best: Any,
 ):
-    """The checkpoint and evaluation callbacks (SB3 classes, atomic writes)."""
-    import numpy as np
-    from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
+    """The checkpoint and held-out evaluation callbacks (SB3 classes, atomic writes).
+
+    ``clock()`` is the run's wall time so far (every invocation); ``on_best()`` runs after
+    a new ``best_model.zip`` is written (it writes its record).
+    """
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 
     class AtomicCheckpoint(CheckpointCallback):
         """CheckpointCallback whose files are written atomically, buffer first."""
@@ -264,67 +346,160 @@ def _callbacks(
                 _save_checkpoint(self.model, Path(self.save_path))
             return True
 
-    class HeldOutEval(EvalCallback):
-        """EvalCallback on fixed held-out seeds, success rate from ``end_reason``."""
+    class HeldOutEval(BaseCallback):
+        """Evaluation on the held-out seeds ``EVAL_SEED + k`` (``evaluate_model``).
 
-        def _log_success_callback(self, locals_: dict, globals_: dict) -> None:
-            if locals_["done"]:
-                success = locals_["info"].get("end_reason") == "success"
-                self._is_success_buffer.append(success)
+        Every evaluation runs the same episodes, so the best model (``_better``: success
+        rate, then return) is chosen on equal terms.
+        """
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.freq = max(eval_freq // n_envs, 1)
+            self.best = evaluations.get("best")  # a resumed run keeps it unless beaten
 
         def _on_step(self) -> bool:
-            if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
+            if self.n_calls % self.freq != 0:
                 return True
-            self.eval_env.seed(EVAL_SEED)  # the same held-out episodes every time
-            self._is_success_buffer = []
-            rewards, lengths = evaluate_policy(
-                self.model,
-                self.eval_env,
-                n_eval_episodes=self.n_eval_episodes,
-                deterministic=self.deterministic,
-                return_episode_rewards=True,
-                warn=self.warn,
-                callback=self._log_success_callback,
-            )
-            success = self._is_success_buffer
+            result = evaluate_model(self.model, eval_env, eval_episodes, EVAL_SEED)
             record = {
                 "timesteps": int(self.num_timesteps),
-                "mean_reward": float(np.mean(rewards)),
-                "std_reward": float(np.std(rewards)),
-                "mean_ep_length": float(np.mean(lengths)),
-                "success_rate": float(np.mean(success)) if success else 0.0,
-                "episode_rewards": [float(r) for r in rewards],
-                "episode_lengths": [int(n) for n in lengths],
+                "wall_time_s": round(clock(), 3),
+                **result,
             }
-            self.last_mean_reward = record["mean_reward"]
             for key in ("mean_reward", "mean_ep_length", "success_rate"):
                 self.logger.record(f"eval/{key}", record[key])
             self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
             self.logger.dump(self.num_timesteps)
             evaluations["evaluations"].append(record)
-            if record["mean_reward"] > self.best_mean_reward:
-                self.best_mean_reward = record["mean_reward"]
+            if _better(record, self.best):
+                self.best = record
                 atomic_write(run_dir / "best_model.zip", lambda tmp: self.model.save(tmp))
                 evaluations["best"] = record
+                on_best()
             write_json(run_dir / "evaluations.json", evaluations)
             return True
 
     checkpoint = AtomicCheckpoint(
         save_freq=max(save_freq // n_envs, 1), save_path=str(run_dir / "checkpoints")
     )
-    evaluation = HeldOutEval(
-        eval_env,
-        n_eval_episodes=eval_episodes,
-        eval_freq=max(eval_freq // n_envs, 1),
-        log_path=None,
-        best_model_save_path=None,
-        deterministic=True,
-        verbose=0,
+    return checkpoint, HeldOutEval()
+
+
+def _versions() -> dict[str, str]:
+    """The versions of vsgym and of the learning stack, for a model's record."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("vsgym", "stable-baselines3", "sb3-contrib", "torch", "gymnasium", "pybullet"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return out
+
+
+def _summary(record: Mapping[str, Any]) -> dict[str, Any]:
+    """An evaluation without its per-episode lists (the records' ``evaluations``)."""
+    return {k: v for k, v in record.items() if not k.startswith("episode_")}
+
+
+def write_records(
+    run_dir: Path,
+    env_id: str,
+    algo: str,
+    config: Any,
+    evaluations: Mapping[str, Any],
+    timesteps_trained: int | None = None,
+) -> list[Path]:
+    """Write ``model.json`` / ``best_model.json`` beside the run's zips that exist.
+
+    A record says what its model is and how it was made: env id and ``env_kwargs``
+    (``gym.make(env_id, **env_kwargs)`` is the env it ran on), algorithm, the command
+    lines, budget and steps trained, wall time over every invocation, the evaluations
+    (summaries) and the best one, the hyperparameters, the final held-out evaluation
+    where one ran (``final_evaluation.json``) and the package versions. ``vsgym
+    evaluate --model`` and ``ModelPolicy`` read the algorithm from it.
+
+    Args:
+        run_dir: the run folder.
+        env_id: the env id.
+        algo: the algorithm's name.
+        config: the run's typed config.
+        evaluations: the content of ``evaluations.json``.
+        timesteps_trained: the final model's step counter (None: no final model yet).
+
+    Returns:
+        The records written.
+    """
+    import json
+
+    commands_file = run_dir / "command.txt"
+    commands = (
+        commands_file.read_text(encoding="utf-8").splitlines() if commands_file.exists() else []
     )
+    final_file = run_dir / "final_evaluation.json"
+    final = json.loads(final_file.read_text(encoding="utf-8")) if final_file.is_file() else None
     best = evaluations.get("best")
-    if best is not None:  # a resumed run keeps its best model unless it beats it
-        evaluation.best_mean_reward = best["mean_reward"]
-    return checkpoint, evaluation
+    common = {
+        "env_id": env_id,
+        "env_kwargs": dict(config.env_kwargs),
+        "algo": algo,
+        "command": commands[-1] if commands else None,
+        "commands": commands,
+        "timesteps": config.n_timesteps,
+        "wall_time_s": round(sum(s["wall_time_s"] for s in evaluations.get("segments", [])), 3),
+        "eval_seed": EVAL_SEED,
+        "eval_episodes": evaluations.get("eval_episodes"),
+        "best_evaluation": None if best is None else _summary(best),
+        "evaluations": [_summary(r) for r in evaluations["evaluations"]],
+        "hyperparameters": config_to_dict(config),
+        "versions": _versions(),
+    }
+    written = []
+    models = {
+        "model": ("the final model", timesteps_trained),
+        "best_model": (
+            "the best evaluation on the held-out seeds (success rate, then mean return)",
+            None if best is None else best["timesteps"],
+        ),
+    }
+    for name, (what, steps) in models.items():
+        if steps is None or not (run_dir / f"{name}.zip").is_file():
+            continue
+        record = {
+            "model": f"{name}.zip: {what}",
+            **common,
+            "timesteps_trained": steps,
+            "final_evaluation": final if final and final.get("model") == f"{name}.zip" else None,
+        }
+        written.append(write_json(run_dir / f"{name}.json", record))
+    return written
+
+
+def final_evaluation(
+    run_dir: Path, env_id: str, env_kwargs: Mapping[str, Any], episodes: int
+) -> dict[str, Any]:
+    """Evaluate the run's best model (else its final one) on the test seeds, as ``evaluate``.
+
+    ``vsgym.envs.evaluation.evaluate_policy`` with the model as policy, episodes seeded
+    ``TEST_SEED + k``: held out from training (seeds below ``EVAL_SEED``) and from the
+    selection of the best model (``EVAL_SEED`` onwards). Writes ``final_evaluation.json``
+    (``vsgym evaluate --json``'s document, with the model's file name).
+
+    Returns:
+        The summary.
+    """
+    from vsgym.envs.evaluation import evaluate_policy
+    from vsgym.envs.policies import ModelPolicy
+
+    name = "best_model.zip" if (run_dir / "best_model.zip").is_file() else "model.zip"
+    result = evaluate_policy(
+        env_id, ModelPolicy(run_dir / name), episodes, seed=TEST_SEED, env_kwargs=dict(env_kwargs)
+    )
+    summary = {"model": name, **result.summary()}
+    write_json(run_dir / "final_evaluation.json", summary)
+    return summary
 
 
 def train(
@@ -348,12 +523,14 @@ def train(
     callbacks: Sequence[Any] = (),
     overrides: Mapping[str, Any] | None = None,
     run_dir: str | os.PathLike | None = None,
+    final_episodes: int = 0,
 ) -> TrainResult:
     """Train (or resume) an SB3 agent on a vsgym env.
 
     Args:
-        env_id: a registered env id (``vsgym.envs.ENV_IDS``).
-        algo: "ppo" or "sac".
+        env_id: an id of ``vsgym.envs.ENV_IDS`` or ``vsgym.envs.MODEL_ENV_IDS``; the env
+            trained is ``gym.make(env_id, **env_kwargs)``.
+        algo: a name of ``ALGOS`` ("ppo", "sac", "tqc"; any case).
         timesteps: the run's total budget in env steps (default: ``n_timesteps`` of the
             config); a resumed run trains until its step counter reaches it.
         seed: seed of the training envs (env k gets ``seed + k``) and of the model
@@ -362,9 +539,9 @@ def train(
         log_folder: the root of the run folders.
         hyperparams: a yml file in the ``hyperparams/<algo>.yml`` layout instead of the
             packaged one.
-        env_kwargs: env arguments on top of the config's ``env_kwargs``.
+        env_kwargs: env arguments (recorded in ``config.yml``'s ``env_kwargs``).
         eval_freq: env steps between evaluations on the held-out seeds.
-        eval_episodes: episodes per evaluation.
+        eval_episodes: episodes per evaluation (at most ``TEST_SEED - EVAL_SEED``).
         save_freq: env steps between checkpoints.
         resume: True to continue the latest run of this env and algo, or a run folder;
             the run keeps its config; ``timesteps``, when given, is its new total budget.
@@ -378,20 +555,22 @@ def train(
             key sets one entry of a nested mapping); a new run only.
         run_dir: the folder of a new run (must not exist yet), instead of the next
             ``<log_folder>/<algo>/<env-name>_<n>`` (``vsgym sweep`` names its runs).
+        final_episodes: episodes of the final evaluation of the best model on the test
+            seeds (``final_evaluation``); 0 for none.
 
     Returns:
-        The run folder, the model and its step counter.
+        The run folder, the model, its step counter and the final evaluation.
 
     Raises:
         ValueError: an unknown env id or algorithm, a non-positive budget, frequency or
             count, a seed that would reach the evaluation seeds, a resume without a run or
             checkpoint, or resume arguments that contradict the run's config.
     """
-    from vsgym.envs import ENV_IDS
+    from vsgym.envs import ENV_IDS, MODEL_ENV_IDS
 
-    if env_id not in ENV_IDS:
-        raise ValueError(f"env must be one of {', '.join(ENV_IDS)}; got {env_id!r}")
-    algo = get_algorithm(algo).name  # the registry's lower-case name: "PPO" is "ppo"
+    if env_id not in ENV_IDS + MODEL_ENV_IDS:
+        raise ValueError(f"env must be one of {', '.join(ENV_IDS + MODEL_ENV_IDS)}; got {env_id!r}")
+    algo = trainable_algorithm(algo).name  # the registry's lower-case name: "PPO" is "ppo"
     cls = get_algorithm(algo).sb3_class()
     for name, value in (
         ("timesteps", timesteps),
@@ -404,6 +583,15 @@ def train(
             not isinstance(value, int) or isinstance(value, bool) or value <= 0
         ):
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if eval_episodes > TEST_SEED - EVAL_SEED:
+        raise ValueError(
+            f"eval_episodes must be at most {TEST_SEED - EVAL_SEED} (its seeds stay below the "
+            f"test seeds {TEST_SEED}+), got {eval_episodes}"
+        )
+    if not isinstance(final_episodes, int) or isinstance(final_episodes, bool):
+        raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
+    if final_episodes < 0:
+        raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     log_folder = Path(log_folder)
@@ -524,13 +712,40 @@ def train(
     for rank, t_start in t_starts.items():  # the monitor's t goes on from its header
         if rank < config.n_envs:
             venv.set_attr("t_start", t_start, indices=[rank])
-    eval_env = make_vec_env(make_env, n_envs=1, env_kwargs={"env_id": env_id, **config.env_kwargs})
+    from gymnasium.wrappers import RecordEpisodeStatistics
+
+    eval_env = RecordEpisodeStatistics(make_env(env_id, **config.env_kwargs))
     tb_folder = str(run_dir / "tensorboard")
-    evaluations: dict[str, Any] = {"eval_seed": EVAL_SEED, "best": None, "evaluations": []}
+    evaluations: dict[str, Any] = {
+        "env_id": env_id,
+        "algo": algo,
+        "eval_seed": EVAL_SEED,
+        "eval_episodes": eval_episodes,
+        "best": None,
+        "evaluations": [],
+        "segments": [],
+    }
     if resume and (run_dir / "evaluations.json").is_file():
         import json
 
         evaluations = json.loads((run_dir / "evaluations.json").read_text(encoding="utf-8"))
+        evaluations.setdefault("segments", [])
+    # this invocation's wall time, updated at every evaluation and at the end
+    segment = {"command": command, "start_timesteps": 0 if ckpt is None else ckpt[0]}
+    segment.update(end_timesteps=segment["start_timesteps"], wall_time_s=0.0)
+    evaluations["segments"].append(segment)
+    before = sum(s["wall_time_s"] for s in evaluations["segments"][:-1])
+    started = time.monotonic()
+
+    def clock() -> float:
+        segment["wall_time_s"] = round(time.monotonic() - started, 3)
+        return before + segment["wall_time_s"]
+
+    def records(steps: int | None = None) -> None:
+        write_records(run_dir, env_id, algo, config, evaluations, steps)
+
+    if resume:  # the truncated logs' best model (or none) gets its record now
+        records()
     try:
         if ckpt is not None:
             model = cls.load(
@@ -567,7 +782,15 @@ def train(
             )
         else:
             checkpoint, evaluation = _callbacks(
-                run_dir, eval_env, save_freq, eval_freq, eval_episodes, config.n_envs, evaluations
+                run_dir,
+                eval_env,
+                save_freq,
+                eval_freq,
+                eval_episodes,
+                config.n_envs,
+                evaluations,
+                clock,
+                records,
             )
             try:
                 with warnings.catch_warnings():
@@ -589,4 +812,13 @@ def train(
     finally:
         venv.close()
         eval_env.close()
-    return TrainResult(run_dir, model, int(model.num_timesteps), None if ckpt is None else ckpt[1])
+        clock()
+        segment["end_timesteps"] = int(model.num_timesteps) if "model" in locals() else None
+        write_json(run_dir / "evaluations.json", evaluations)
+    final = None
+    if final_episodes > 0:
+        final = final_evaluation(run_dir, env_id, config.env_kwargs, final_episodes)
+    records(int(model.num_timesteps))
+    return TrainResult(
+        run_dir, model, int(model.num_timesteps), None if ckpt is None else ckpt[1], final
+    )

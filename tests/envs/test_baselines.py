@@ -223,7 +223,7 @@ def test_a_model_policy_reads_its_algorithm_from_the_record(tmp_path):
     bare = tmp_path / "agent.zip"
     shutil.copy(ZOOM_AGENT_MODEL, bare)
     policy = ModelPolicy(bare)
-    assert policy.algorithm is None and type(policy.model).__name__ == "PPO"  # tried in turn
+    assert policy.algorithm == "ppo" and type(policy.model).__name__ == "PPO"  # the zip's data
     (tmp_path / "agent.json").write_text(json.dumps({"algo": "sac"}))
     with pytest.raises(Exception):  # noqa: B017  (SB3's own error of a PPO zip read as SAC)
         _ = ModelPolicy(bare).model  # the record says SAC: loaded as SAC, which it is not

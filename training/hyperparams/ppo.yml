@@ -1,6 +1,9 @@
-# PPO hyperparameters keyed by env id (rl-baselines3-zoo layout); `default:` applies to
-# every env, an env's entry overrides it key by key. Plain YAML only: no Python strings.
-default:
+# PPO hyperparameters keyed by env id (rl-baselines3-zoo layout): `default:` applies to an
+# env without an entry; an entry starts from it (`<<: *default`, a YAML merge key) and
+# overrides it key by key, so every entry is complete for rl-zoo3 too. Hyperparameters
+# only: no env settings (env_kwargs), which are the env id's. Plain YAML: no Python
+# strings; activation_fn stays at SB3's default (tanh for PPO).
+default: &default
   n_timesteps: 100000
   n_envs: 1
   policy: MlpPolicy
@@ -14,49 +17,57 @@ default:
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [64, 64]
-    activation_fn: tanh
     log_std_init: -1.0
 
 vsgym/PinholeServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
 vsgym/ZoomServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
 vsgym/FisheyeServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
-# the zoom agent shipped in vsgym/envs/models/ (README: "Learned zoom control")
-vsgym/ZoomControl-v0:
+# the zoom agent shipped in vsgym/envs/models/ (README: "Learned zoom control"), trained
+# on the fast detection path
+vsgym/ZoomControlFast-v0: &zoom
+  <<: *default
   n_timesteps: 100000
   n_envs: 2
-  env_kwargs:
-    detection: fast
   n_steps: 1024
   batch_size: 128
   gamma: 0.99
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [64, 64]
-    activation_fn: tanh
     log_std_init: -0.5
 
+vsgym/ZoomControl-v0:
+  <<: *zoom
+
 # residual RL on the points controller, errors wide enough to leave its stability domain
-# (the shipped models: training/models/*.json record the runs)
-vsgym/ResidualServo-v0:
+# (the shipped model: training/models/residual-points-ppo.json records the run)
+vsgym/ResidualServoErrorGain-v0: &residual
+  <<: *default
   n_timesteps: 300000
   n_envs: 2
   n_steps: 1024
   batch_size: 128
   learning_rate: 1.0e-3
-  env_kwargs:
-    base: points
-    failure_penalty: 40.0
-    error_gain: 50.0
   policy_kwargs:
     net_arch: {pi: [], vf: [64, 64]}
-    activation_fn: tanh
+    log_std_init: -1.5
+
+vsgym/ResidualServo-v0:
+  <<: *residual
+
+# pure RL on the residual env (training/models/rl-ppo.json)
+vsgym/ResidualServoNoBase-v0:
+  <<: *default
+  n_timesteps: 250000
+  n_envs: 1
+  n_steps: 2048
+  batch_size: 128
+  policy_kwargs:
+    net_arch: [64, 64]
     log_std_init: -1.5

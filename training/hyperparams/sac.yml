@@ -1,6 +1,9 @@
-# SAC hyperparameters keyed by env id (rl-baselines3-zoo layout); `default:` applies to
-# every env, an env's entry overrides it key by key. Plain YAML only: no Python strings.
-default:
+# SAC hyperparameters keyed by env id (rl-baselines3-zoo layout): `default:` applies to an
+# env without an entry; an entry starts from it (`<<: *default`, a YAML merge key) and
+# overrides it key by key, so every entry is complete for rl-zoo3 too. Hyperparameters
+# only: no env settings (env_kwargs), which are the env id's. Plain YAML: no Python
+# strings; activation_fn stays at SB3's default (ReLU for SAC).
+default: &default
   n_timesteps: 100000
   n_envs: 1
   policy: MlpPolicy
@@ -15,38 +18,37 @@ default:
   ent_coef: auto
   policy_kwargs:
     net_arch: [256, 256]
-    activation_fn: relu
 
 vsgym/PinholeServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
 vsgym/ZoomServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
 vsgym/FisheyeServo-v0:
-  env_kwargs:
-    control: kinematic
+  <<: *default
 
-vsgym/ZoomControl-v0:
+vsgym/ZoomControlFast-v0: &zoom
+  <<: *default
   n_timesteps: 100000
-  env_kwargs:
-    detection: fast
   learning_starts: 2000
   policy_kwargs:
     net_arch: [64, 64]
 
+vsgym/ZoomControl-v0:
+  <<: *zoom
+
 # residual RL on the points controller (tried, not shipped: 71 steps/s on the 2-core machine)
-vsgym/ResidualServo-v0:
+vsgym/ResidualServoErrorGain-v0: &residual
+  <<: *default
   n_timesteps: 300000
   buffer_size: 300000
   learning_starts: 2000
   batch_size: 128
   gamma: 0.98
   ent_coef: auto_0.1
-  env_kwargs:
-    base: points
   policy_kwargs:
     net_arch: [128, 128]
-    activation_fn: relu
+
+vsgym/ResidualServo-v0:
+  <<: *residual

@@ -1,4 +1,4 @@
-"""``vsgym evaluate``: analytic controllers as policies of the PyBullet servo envs."""
+"""``vsgym evaluate``: analytic controllers and trained models as policies of the envs."""
 
 from __future__ import annotations
 
@@ -30,24 +30,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``evaluate`` sub-command."""
     p = sub.add_parser(
         "evaluate",
-        help="run an analytic controller on a servo env (success rate, errors, figure, video)",
-        description="Run an analytic controller as the policy of a PyBullet servo env for "
+        help="run an analytic controller or a trained SB3 model on an env (success rate, "
+        "errors, figure, video)",
+        description="Run an analytic controller, or a trained stable-baselines3 / sb3-contrib "
+        "model (--model PATH: PPO, SAC, TQC, A2C, TD3, DDPG, ...; its algorithm read from "
+        "its record PATH.json, else from the zip), as the policy of a PyBullet env for "
         "seeded episodes; print and save success rate, final pose errors and steps to "
-        "converge, a figure of the trajectories and optionally a video. Needs the [envs] extra.",
+        "converge, a figure of the trajectories and optionally a video. Needs the [envs] "
+        "extra ([train] for a model).",
     )
     p.add_argument(
-        "--env", required=True, help="an id of vsgym.envs.SERVO_ENV_IDS or vsgym/ZoomControl-v0"
+        "--env",
+        required=True,
+        help="an id of vsgym.envs.ENV_IDS or MODEL_ENV_IDS (a model's record names its id)",
     )
     p.add_argument(
         "--controller",
-        default="sdelta",
+        default=None,
         help="an analytic controller (points, sdelta, it, invariant, ...; or a variant "
         "FEATURES/INTERACTION/DEPTH such as points/current/constant, which sets --interaction "
         "and --depth) or, on "
         "vsgym/ZoomControl-v0, a zoom policy: fixed-zoom (with --env-kwargs "
         "initial_focal=F), zoom-to (--policy-kwargs focal=F), heuristic-zoom, margin-zoom "
         "or zoom-agent; on vsgym/ResidualServo-v0, zero (the base controller alone); on "
-        "any env, model (an SB3 zip, --model)",
+        "any env, model (an SB3 zip, --model). Default: model with --model, else sdelta",
     )
     p.add_argument(
         "--interaction",
@@ -75,7 +81,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--model",
         type=Path,
         default=None,
-        help="SB3 model zip of --controller model, or of zoom-agent (default: the shipped one)",
+        help="an SB3 model zip (implies --controller model), or the zip of zoom-agent "
+        "(default: the shipped one)",
     )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
@@ -98,13 +105,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
-    from vsgym.envs import RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_CONTROL_ID
+    from vsgym.envs import ENV_IDS, MODEL_ENV_IDS
     from vsgym.envs.evaluation import EPISODES_PER_TASK, evaluate_policy
-    from vsgym.envs.policies import make_policy
+    from vsgym.envs.policies import ModelPolicy, make_policy
     from vsgym.io import check_output, write_json
 
     check_outputs(args, "evaluate.png")  # before any work: a bad path fails now
-    env_ids = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+    if args.controller is None:
+        args.controller = "model" if args.model is not None else "sdelta"
+    env_ids = ENV_IDS + MODEL_ENV_IDS
     if args.env not in env_ids:
         raise ValueError(f"--env must be one of {', '.join(env_ids)}; got {args.env!r}")
     if args.episodes <= 0:
@@ -143,6 +152,10 @@ def run(args: argparse.Namespace) -> int:
         **backend_options(args),
     )
     summary = result.summary()
+    title = args.controller
+    if isinstance(policy, ModelPolicy):  # which model, in the JSON and the figure
+        summary.update(model=str(policy.path), algo=policy.algorithm)
+        title = f"{policy.algorithm} {policy.path.name}"
     print(
         f"{args.controller} on {args.env}: success {100 * summary['success_rate']:.1f} % "
         f"of {args.episodes} episodes; end reasons {summary['end_reasons']}\n"
@@ -150,6 +163,8 @@ def run(args: argparse.Namespace) -> int:
         f"{summary['final_rotation_error_deg']['median']:.3f} deg; steps to converge "
         f"(median): {summary['steps_to_converge']['median']}"
     )
+    if isinstance(policy, ModelPolicy):
+        print(f"  model: {policy.path} ({policy.algorithm})")
     if args.json is not None:
         write_json(args.json, summary)
         print(f"  json: {args.json}")
@@ -171,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
             [e.success for e in eps],
             (cam.width, cam.height),
             dt=dt,
-            title=f"{args.controller} on {args.env}: {100 * result.success_rate:.0f} % success",
+            title=f"{title} on {args.env}: {100 * result.success_rate:.0f} % success",
         )
         print(f"  figure: {save_figure(fig, Path(args.out) / 'evaluate.png', dpi=100)}")
     if args.video is not None:

@@ -1,4 +1,4 @@
-"""``vsgym train``: train an SB3 agent (PPO, SAC) on a vsgym env, or resume a run."""
+"""``vsgym train``: train an SB3 agent (PPO, SAC, TQC) on a vsgym env, or resume a run."""
 
 from __future__ import annotations
 
@@ -12,9 +12,14 @@ from vsgym.commands.evaluate import _kv
 
 def add_run_args(p: argparse.ArgumentParser) -> None:
     """The arguments of a training run shared by ``vsgym train`` and ``vsgym sweep``."""
-    p.add_argument("--env", required=True, help="an id of vsgym.envs.ENV_IDS")
     p.add_argument(
-        "--algo", required=True, help="ppo or sac (any case; vsgym.training.algorithms)"
+        "--env",
+        required=True,
+        help="an id of vsgym.envs.ENV_IDS or MODEL_ENV_IDS: the env trained is exactly "
+        "gym.make(ENV) with --env-kwargs",
+    )
+    p.add_argument(
+        "--algo", required=True, help="ppo, sac or tqc (any case; vsgym.training.algorithms)"
     )
     p.add_argument(
         "--timesteps", type=int, default=None, help="total env steps (default: the config's)"
@@ -33,15 +38,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` sub-command."""
     p = sub.add_parser(
         "train",
-        help="train an SB3 agent (ppo, sac) on a servo env; checkpoints, TensorBoard, resume",
-        description="Train a stable-baselines3 agent on a vsgym env with the hyperparameters "
-        "of training/hyperparams/<algo>.yml (keyed by env id, with a default entry). Each run "
-        "gets <log-folder>/<algo>/<env-name>_<n>/ with config.yml, args.yml, command.txt, "
-        "TensorBoard logs, checkpoints, evaluations on held-out seeds, best_model.zip and "
-        "model.zip. --resume continues the latest run from its last checkpoint. Needs the "
-        "[train] extra.",
+        help="train an SB3 agent (ppo, sac, tqc) on a vsgym env; checkpoints, TensorBoard, resume",
+        description="Train a stable-baselines3 (or sb3-contrib TQC) agent on exactly "
+        "gym.make(ENV) plus --env-kwargs, with the hyperparameters of "
+        "training/hyperparams/<algo>.yml (keyed by env id, with a default entry) and --set "
+        "overrides. Each run gets <log-folder>/<algo>/<env-name>_<n>/ with config.yml, "
+        "args.yml, command.txt, TensorBoard logs, checkpoints, evaluations.json (held-out "
+        "seeds 10000+: steps, success rate, return, wall time), best_model.zip (success "
+        "rate, then return) and model.zip with their records (.json), and the best model's "
+        "evaluation on the test seeds 20000+ (final_evaluation.json, printed at the end). "
+        "--resume continues the latest run from its last checkpoint. Needs the [train] "
+        "extra.",
     )
     add_run_args(p)
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        type=_override,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a hyperparameter on top of the file's entry (repeat for more): "
+        "--set learning_rate=1e-3 --set policy_kwargs.net_arch=[32,32]; a new run only",
+    )
+    p.add_argument(
+        "--final-episodes",
+        type=int,
+        default=100,
+        help="episodes of the best model's final evaluation on the test seeds (0: none)",
+    )
     p.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: config)")
     p.add_argument(
@@ -57,6 +82,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _override(text: str) -> tuple[str, object]:
+    """KEY=VALUE of ``--set``: ``vsgym sweep``'s parser, one value only."""
+    from vsgym.commands.sweep import _values
+
+    key, values = _values(text)
+    if len(values) != 1:
+        raise argparse.ArgumentTypeError(
+            f"--set takes one value per key in vsgym train (vsgym sweep takes several), "
+            f"got {text!r}; bracket a list: --set policy_kwargs.net_arch=[32,32]"
+        )
+    return key, values[0]
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The ``vsgym train`` command line that repeats ``args`` (every option spelled out)."""
     words = ["vsgym", "train", "--env", args.env, "--algo", args.algo]
@@ -69,7 +107,11 @@ def command_line(args: argparse.Namespace) -> str:
         for key, value in args.env_kwargs:  # plain words where they parse back the same
             plain = f"{key}={value}"
             words.append(plain if _kv(plain) == (key, value) else f"{key}={value!r}")
-    for name in ("eval_freq", "eval_episodes", "save_freq"):
+    from vsgym.commands.sweep import _word
+
+    for key, value in getattr(args, "overrides", []):
+        words += ["--set", f"{key}={_word(value)}"]
+    for name in ("eval_freq", "eval_episodes", "save_freq", "final_episodes"):
         words += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
     if args.resume is not False:
         words += ["--resume"] + ([] if args.resume is True else [str(args.resume)])
@@ -81,15 +123,25 @@ def command_line(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     """Train, print where the run is."""
     from vsgym.io import check_folder
-    from vsgym.training.algorithms import algorithm_name
+    from vsgym.training.algorithms import trainable_algorithm
     from vsgym.training.train import train
 
-    args.algo = algorithm_name(args.algo)  # --algo PPO is ppo: one run folder per algorithm
+    # --algo PPO is ppo: one run folder per algorithm
+    args.algo = trainable_algorithm(args.algo).name
     check_folder(args.log_folder, what="--log-folder")
+    if args.final_episodes < 0:
+        raise ValueError(f"--final-episodes must be >= 0, got {args.final_episodes}")
+    overrides = dict(args.overrides)
+    if len(overrides) < len(args.overrides):
+        keys = [k for k, _ in args.overrides]
+        raise ValueError(
+            f"--set names a key twice: {sorted({k for k in keys if keys.count(k) > 1})}"
+        )
     saved = {
         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "func"
     }
     saved["env_kwargs"] = dict(args.env_kwargs)
+    saved["overrides"] = overrides
     try:
         result = train(
             args.env,
@@ -107,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
             progress_bar=not args.no_progress,
             args=saved,
             command=command_line(args),
+            overrides=overrides or None,
+            final_episodes=args.final_episodes,
         )
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (vsgym.parallel.Interrupted)
         print(
@@ -120,4 +174,17 @@ def run(args: argparse.Namespace) -> int:
         + (f" (resumed from {result.resumed_from})" if result.resumed_from else "")
         + f"\n  run folder: {result.run_dir}\n  model: {result.run_dir / 'model.zip'}"
     )
+    final = result.final_evaluation
+    if final is not None:
+        low, high = final["success_rate_ci95"]
+        steps = final["steps_to_converge"]["median"]
+        print(
+            f"  held-out success of {final['model']}: {100 * final['success_rate']:.1f} % "
+            f"(95 % CI {100 * low:.1f}-{100 * high:.1f}) of {final['episodes']} episodes, "
+            f"seeds {final['seed']}-{final['seed'] + final['episodes'] - 1}; final error "
+            f"(median) {1e3 * final['final_translation_error_m']['median']:.2f} mm, "
+            f"{final['final_rotation_error_deg']['median']:.3f} deg; steps to converge "
+            f"(median) {'-' if steps is None else steps}\n"
+            f"  evaluation: {result.run_dir / 'final_evaluation.json'}"
+        )
     return 0
