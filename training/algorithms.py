@@ -192,14 +192,15 @@ def algorithm_of_model(path: str | os.PathLike) -> str:
     elif (path.parent / "args.yml").is_file():
         import yaml
 
-        args = yaml.safe_load((path.parent / "args.yml").read_text(encoding="utf-8")) or {}
-        name = args.get("algo")
+        record = path.parent / "args.yml"
+        args = yaml.safe_load(record.read_text(encoding="utf-8")) or {}
+        name = args.get("algo") if isinstance(args, dict) else None
     if name is None:
         return algorithm_from_zip(path)
     try:
         return get_algorithm(name).name
     except ValueError as exc:
-        raise ValueError(f"the record of {path}: {exc}") from None
+        raise ValueError(f"{record}, the record of {path.name}: {exc}") from None
 
 
 def load_model(path: str | os.PathLike, env=None, algo: str | None = None):

@@ -36,6 +36,7 @@ COMMANDS: tuple[str, ...] = (
     "vsgym.commands.evaluate",
     "vsgym.commands.train",
     "vsgym.commands.sweep",
+    "vsgym.commands.plot",
 )
 STUDIES: tuple[str, ...] = (
     "vsgym.commands.convergence",

@@ -29,7 +29,11 @@ def test_sweep_runs_every_setting_and_seed_the_same_on_1_and_2_workers(tmp_path,
         for run in doc["runs"]:
             assert (folder / run["run"] / "model.zip").is_file()
             assert run["timesteps"] == 128 and run["final"]["timesteps"] == 128
-            assert run["best"]["mean_reward"] >= run["final"]["mean_reward"]
+            best, final = run["best"], run["final"]  # success rate first, then return
+            assert (best["success_rate"], best["mean_reward"]) >= (
+                final["success_rate"],
+                final["mean_reward"],
+            )
         assert [s["params"] for s in doc["settings"]] == [
             {"learning_rate": 1e-3},
             {"learning_rate": 3e-4},

@@ -16,7 +16,14 @@ from vsgym.training.config import (
     make_config,
     model_kwargs,
 )
-from vsgym.training.train import EVAL_SEED, latest_checkpoint, make_env, train
+from vsgym.training.train import (
+    EVAL_SEED,
+    TEST_SEED,
+    evaluate_model,
+    latest_checkpoint,
+    make_env,
+    train,
+)
 
 ENV = "vsgym/PinholeServo-v0"
 CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 40}
@@ -61,13 +68,35 @@ def event_files(run_dir):
 
 
 def test_packaged_hyperparams_load_for_every_env_and_algo():
-    from vsgym.envs import ENV_IDS
+    from vsgym.envs import ENV_IDS, MODEL_ENV_IDS
 
+    assert ALGOS == ("ppo", "sac", "tqc")
     for algo in ALGOS:
-        for env_id in ENV_IDS:
+        for env_id in ENV_IDS + MODEL_ENV_IDS:
             config = load_hyperparams(algo, env_id)
             assert config.n_timesteps > 0 and config.policy == "MlpPolicy"
             assert "policy_kwargs" in model_kwargs(config)
+            assert config.env_kwargs == {}  # `train --env X` trains gym.make(X)
+
+
+def test_a_hyperparameter_file_with_env_settings_is_refused(tiny):
+    hp = tiny(f"default:\n  gamma: 0.9\n{ENV}:\n  env_kwargs: {{control: kinematic}}\n")
+    with pytest.raises(ValueError, match=f"env_kwargs in the entries {ENV}.*--env-kwargs"):
+        load_hyperparams("ppo", "vsgym/ZoomServo-v0", hp)  # refused whatever the env
+
+
+def test_tqc_has_typed_hyperparameters():
+    config = load_hyperparams("TQC", ENV)
+    assert config.top_quantiles_to_drop_per_net == 2
+    assert model_kwargs(config)["policy_kwargs"] == {
+        "net_arch": [256, 256], "n_critics": 5, "n_quantiles": 25
+    }  # fmt: skip
+    with pytest.raises(ValueError, match="n_quantiles"):  # a TQC-only policy argument
+        make_config("sac", {"policy_kwargs": {"n_quantiles": 10}})
+    with pytest.raises(ValueError, match="n_critics"):
+        make_config("tqc", {"policy_kwargs": {"n_critics": 0}})
+    with pytest.raises(ValueError, match="not trained here: trainable algorithms are ppo, sac"):
+        make_config("a2c", {})
 
 
 def test_env_entry_overrides_default(tiny):
@@ -129,42 +158,79 @@ def test_schedules_activations_and_net_arch_are_plain_yaml():
 def test_tiny_ppo_run_writes_the_run_folder(tmp_path, capsys, tiny_ppo):
     hp = tiny_ppo
     logs = tmp_path / "logs"
-    argv = ["train", "--env", ENV, "--algo", "ppo", "--timesteps", "128", "--log-folder",
+    argv = ["train", "--env", ENV, "--algo", "PPO", "--timesteps", "128", "--log-folder",
             str(logs), "--hyperparams", str(hp), "--env-kwargs", "control=kinematic",
             "difficulty=0.3", "max_episode_steps=40", "--eval-freq", "64", "--eval-episodes",
-            "2", "--save-freq", "64"]  # fmt: skip
+            "2", "--save-freq", "64", "--set", "n_epochs=2", "--set",
+            "policy_kwargs.net_arch=[8,8]", "--final-episodes", "2"]  # fmt: skip
     assert main(argv) == 0
-    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
-    assert str(run_dir) in capsys.readouterr().out
+    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"  # --algo PPO is ppo
+    out = capsys.readouterr().out
+    assert str(run_dir) in out
     config = yaml.safe_load((run_dir / "config.yml").read_text())
     assert config["n_steps"] == 64 and config["n_timesteps"] == 128
-    assert config["env_kwargs"] == CHEAP
+    assert config["n_epochs"] == 2 and config["policy_kwargs"]["net_arch"] == [8, 8]  # --set
+    assert config["env_kwargs"] == CHEAP  # what was typed, nothing else
     args = yaml.safe_load((run_dir / "args.yml").read_text())
     assert args["algo"] == "ppo" and args["timesteps"] == 128
-    assert (run_dir / "command.txt").read_text().startswith("vsgym train --env " + ENV)
+    assert args["overrides"] == {"n_epochs": 2, "policy_kwargs.net_arch": [8, 8]}
+    command = (run_dir / "command.txt").read_text()
+    assert command.startswith("vsgym train --env " + ENV) and "--set n_epochs=2" in command
     assert latest_checkpoint(run_dir)[0] == 128
     assert (run_dir / "checkpoints" / "model_64_steps.zip").is_file()
     assert event_files(run_dir)
     evaluations = json.loads((run_dir / "evaluations.json").read_text())
     assert evaluations["eval_seed"] == EVAL_SEED
-    assert [e["timesteps"] for e in evaluations["evaluations"]] == [64, 128]
-    assert all(len(e["episode_rewards"]) == 2 for e in evaluations["evaluations"])
-    assert evaluations["best"]["mean_reward"] == max(
-        e["mean_reward"] for e in evaluations["evaluations"]
-    )
+    assert (evaluations["env_id"], evaluations["algo"]) == (ENV, "ppo")
+    history = evaluations["evaluations"]
+    assert [e["timesteps"] for e in history] == [64, 128]
+    assert all(len(e["episode_rewards"]) == 2 for e in history)
+    # the best: the highest success rate, then the highest return, the first among equals
+    key = [(e["success_rate"], e["mean_reward"]) for e in history]
+    assert evaluations["best"] == history[key.index(max(key))]
+    (segment,) = evaluations["segments"]
+    assert segment["end_timesteps"] == 128 and segment["wall_time_s"] > 0
+    assert 0 < history[0]["wall_time_s"] <= history[1]["wall_time_s"] <= segment["wall_time_s"]
     assert (run_dir / "best_model.zip").is_file() and (run_dir / "model.zip").is_file()
-    # the evaluations ran on the held-out seed: the best model replays its evaluation
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
-
-    eval_env = make_vec_env(make_env, env_kwargs={"env_id": ENV, **CHEAP})
-    eval_env.seed(EVAL_SEED)
-    rewards, _ = evaluate_policy(
-        PPO.load(run_dir / "best_model.zip"), eval_env, 2, return_episode_rewards=True
+    # the records beside the models
+    for name, steps in (("model", 128), ("best_model", evaluations["best"]["timesteps"])):
+        record = json.loads((run_dir / f"{name}.json").read_text())
+        assert (record["env_id"], record["algo"], record["env_kwargs"]) == (ENV, "ppo", CHEAP)
+        assert record["command"] == command.strip() and record["timesteps"] == 128
+        assert record["timesteps_trained"] == steps
+        assert record["wall_time_s"] == segment["wall_time_s"]
+        assert [e["timesteps"] for e in record["evaluations"]] == [64, 128]
+        assert record["hyperparameters"] == config
+    # the final evaluation: the best model on the test seeds, printed
+    final = json.loads((run_dir / "final_evaluation.json").read_text())
+    assert final["model"] == "best_model.zip" and final["seed"] == TEST_SEED
+    assert final["episodes"] == 2
+    assert json.loads((run_dir / "best_model.json").read_text())["final_evaluation"] == final
+    assert "held-out success of best_model.zip" in out and "seeds 20000-20001" in out
+    # the evaluations ran with evaluate's protocol on the held-out seeds: `vsgym evaluate
+    # --model` of the best model there gives the same episodes (the algorithm from its record)
+    summary = tmp_path / "best.json"
+    argv = ["evaluate", "--env", ENV, "--model", str(run_dir / "best_model.zip"), "--episodes",
+            "2", "--seed", str(EVAL_SEED), "--env-kwargs", "control=kinematic",
+            "difficulty=0.3", "max_episode_steps=40", "--json", str(summary), "--out",
+            str(tmp_path / "fig"), "--video", str(tmp_path / "first.gif")]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads(summary.read_text())
+    assert (doc["controller"], doc["algo"]) == ("model", "ppo")
+    assert doc["success_rate"] == evaluations["best"]["success_rate"]
+    assert doc["final_translation_error_m"]["median"] == pytest.approx(
+        evaluations["best"]["median_final_translation_error_m"], rel=1e-9
     )
-    eval_env.close()
-    assert rewards == pytest.approx(evaluations["best"]["episode_rewards"], abs=1e-5)
+    assert (tmp_path / "fig" / "evaluate.png").is_file()
+    assert (tmp_path / "first.gif").read_bytes()[:3] == b"GIF"
+    # the return of each evaluation episode replays too
+    from gymnasium.wrappers import RecordEpisodeStatistics
+    from stable_baselines3 import PPO
+
+    env = RecordEpisodeStatistics(make_env(ENV, **CHEAP))
+    again = evaluate_model(PPO.load(run_dir / "best_model.zip"), env, 2, EVAL_SEED)
+    env.close()
+    assert again["episode_rewards"] == pytest.approx(evaluations["best"]["episode_rewards"])
     # a second run gets the next folder
     assert tiny_train(tmp_path, hp).run_dir.name == "vsgym-PinholeServo-v0_2"
 
@@ -251,6 +317,28 @@ def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny_ppo):
     assert result.resumed_from.name == "model_100_steps.zip" and result.num_timesteps >= 256
 
 
+def test_tiny_tqc_run_resumes_and_evaluates(tmp_path, tiny, capsys):
+    import shutil
+
+    from vsgym.training.algorithms import algorithm_from_zip
+
+    hp = tiny(TINY_SAC.replace("net_arch: [16, 16]", "net_arch: [16, 16], n_quantiles: 5"))
+    first = tiny_train(tmp_path, hp, algo="tqc", timesteps=48, save_freq=32, eval_freq=48,
+                       eval_episodes=1)  # fmt: skip
+    assert type(first.model).__name__ == "TQC" and first.run_dir.parent.name == "tqc"
+    result = train(ENV, "TQC", timesteps=80, log_folder=tmp_path / "logs", resume=True,
+                   eval_freq=48, eval_episodes=1, save_freq=32)  # fmt: skip
+    assert result.run_dir == first.run_dir and result.num_timesteps == 80
+    assert result.model.replay_buffer.size() == 80  # 48 reloaded + 32 new transitions
+    bare = tmp_path / "bare.zip"  # no record, no run folder: the zip's data tells TQC
+    shutil.copy(result.run_dir / "model.zip", bare)
+    assert algorithm_from_zip(bare) == "tqc"
+    argv = ["evaluate", "--env", ENV, "--model", str(bare), "--episodes", "1",
+            "--env-kwargs", "control=kinematic", "max_episode_steps=5"]  # fmt: skip
+    assert main(argv) == 0
+    assert f"model: {bare} (tqc)" in capsys.readouterr().out
+
+
 def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
     hp = tiny(TINY_SAC)
     first = tiny_train(tmp_path, hp, algo="sac", timesteps=48, save_freq=32, eval_freq=48)
@@ -290,9 +378,27 @@ def test_bad_arguments_raise_naming_the_value(tmp_path, tiny_ppo):
     (tmp_path / "logs/ppo/vsgym-PinholeServo-v0_1/checkpoints/model_64_steps.zip").unlink()
     with pytest.raises(ValueError, match="no checkpoint"):
         train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True)
-    with pytest.raises(SystemExit) as exc:
-        main(["train", "--env", ENV, "--algo", "a2c", "--log-folder", str(tmp_path)])
-    assert exc.value.code == 2
+
+
+def test_train_command_refuses_bad_arguments_with_exit_2(tmp_path, capsys, tiny_ppo):
+    logs = tmp_path / "logs"
+    base = ["train", "--env", ENV, "--log-folder", str(logs), "--hyperparams", str(tiny_ppo)]
+    cases = {
+        "not trained here": ["--algo", "a2c"],  # an evaluated-only algorithm
+        "algo must be one of ppo, sac, tqc": ["--algo", "dqn"],
+        "one value per key": ["--algo", "ppo", "--set", "gamma=0.9,0.99"],
+        "unknown hyperparameters lerning_rate": ["--algo", "ppo", "--set", "lerning_rate=1"],
+        "n_steps must be a positive integer": ["--algo", "ppo", "--set", "n_steps=0"],
+        "names a key twice": ["--algo", "ppo", "--set", "gamma=0.9", "--set", "gamma=0.8"],
+        "--final-episodes must be >= 0": ["--algo", "ppo", "--final-episodes", "-1"],
+        "env must be one of": ["--algo", "ppo", "--env", "vsgym/Nope-v0"],
+    }
+    for message, words in cases.items():
+        with pytest.raises(SystemExit) as exc:
+            main(base + words)
+        assert exc.value.code == 2, message
+        assert message in capsys.readouterr().err
+    assert not logs.exists() or not any(logs.iterdir())  # no run folder started
 
 
 # -- a real learning check ---------------------------------------------------------------------

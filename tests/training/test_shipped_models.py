@@ -1,0 +1,79 @@
+"""Every shipped model: its record names its env id, it loads on ``gym.make(id)`` and runs."""
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import vsgym.envs
+from vsgym.envs import MODEL_ENV_IDS, RESIDUAL_ENV_ID
+from vsgym.training.algorithms import algorithm_from_zip, get_algorithm
+from vsgym.training.compare import SHIPPED_MODELS, load_policy_spec, shipped_model
+from vsgym.training.train import EVAL_SEED
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = sorted((ROOT / "training" / "models").glob("*.zip")) + sorted(
+    (ROOT / "envs" / "models").glob("*.zip")
+)
+# the first held-out evaluation episode (seed EVAL_SEED) succeeded in the run's record
+SUCCEEDS = {"residual-points-ppo", "zoom_agent"}
+
+
+def test_every_model_folder_is_covered():
+    names = {p.stem for p in MODELS}
+    assert {"residual-points-ppo", "rl-ppo", "zoom_agent"} <= names
+    assert set(SHIPPED_MODELS.values()) <= names
+
+
+@pytest.mark.parametrize("path", MODELS, ids=lambda p: p.stem)
+def test_shipped_model_loads_on_its_id_and_runs_an_episode(path):
+    assert path.stat().st_size < 2_000_000
+    record = json.loads(path.with_suffix(".json").read_text())
+    env_id, algo = record["env_id"], record["algo"]
+    assert env_id in vsgym.envs.ENV_IDS + MODEL_ENV_IDS
+    assert record["command"].startswith(f"vsgym train --env {env_id} --algo {algo}")
+    # the id registers exactly the arguments the record lists on its base id
+    spec = gym.spec(env_id)
+    base = gym.spec(record["base_env_id"]) if "base_env_id" in record else spec
+    assert spec.entry_point == base.entry_point
+    assert spec.kwargs == {**base.kwargs, **record["env_kwargs"]}
+    assert algorithm_from_zip(path) == algo  # the zip's data agrees with its record
+    env = gym.make(env_id)
+    model = get_algorithm(algo).sb3_class().load(path, env=env, device="cpu")
+    obs, info = env.reset(seed=EVAL_SEED)
+    done, total, steps = False, 0.0, 0
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        assert env.action_space.contains(action)
+        obs, reward, term, trunc, info = env.step(action)
+        assert np.isfinite(reward) and env.observation_space.contains(obs)
+        total, steps, done = total + reward, steps + 1, term or trunc
+    env.close()
+    assert np.isfinite(total) and steps > 0
+    if path.stem in SUCCEEDS:
+        assert info["is_success"], (path.stem, info["end_reason"], steps)
+
+
+@pytest.mark.parametrize("kind", sorted(SHIPPED_MODELS))
+def test_the_comparison_reads_the_shipped_models_env_arguments(kind):
+    """``compare`` runs every policy on vsgym/ResidualServo-v0 with the record's arguments."""
+    spec = load_policy_spec(kind)
+    record = json.loads(shipped_model(kind).with_suffix(".json").read_text())
+    assert record["base_env_id"] == RESIDUAL_ENV_ID and spec.algo == record["algo"]
+    assert spec.env_kwargs == record["env_kwargs"]
+    assert spec.env_kwargs["base"] == ("none" if kind == "rl" else "points")
+    env = gym.make(RESIDUAL_ENV_ID, **spec.env_kwargs)
+    assert env.observation_space == gym.make(record["env_id"]).observation_space
+    env.close()
+
+
+def test_a_model_refused_on_the_wrong_id_names_its_id(tmp_path):
+    from vsgym.envs.policies import ModelPolicy
+
+    policy = ModelPolicy(shipped_model("residual"))
+    env = gym.make(RESIDUAL_ENV_ID)  # without the error gain: 41 observations, not 49
+    with pytest.raises(ValueError, match="vsgym/ResidualServoErrorGain-v0"):
+        policy.reset(env)
+    env.close()
