@@ -135,13 +135,36 @@ def shipped_model(kind: str) -> Path:
     return MODELS_DIR / f"{SHIPPED_MODELS[kind]}.zip"
 
 
+def _id_kwargs(env_id: str | None, path: Path) -> dict[str, Any]:
+    """The arguments a residual env id registers on top of ``vsgym/ResidualServo-v0``.
+
+    A model trained on a variant id (``vsgym.envs.MODEL_ENV_IDS``) runs in the comparison
+    on ``vsgym/ResidualServo-v0`` with those arguments: the same env.
+    """
+    from gymnasium.envs.registration import registry
+
+    from vsgym.envs import RESIDUAL_ENV_ID
+
+    if env_id is None or env_id == RESIDUAL_ENV_ID:
+        return {}
+    spec, base = registry.get(env_id), registry[RESIDUAL_ENV_ID]
+    if spec is None or spec.entry_point != base.entry_point:
+        raise ValueError(
+            f"the model {str(path)!r} was trained on {env_id!r}, not on {RESIDUAL_ENV_ID} "
+            "or a variant of it: the comparison runs residual-env policies only"
+        )
+    missing = object()
+    return {k: v for k, v in spec.kwargs.items() if base.kwargs.get(k, missing) != v}
+
+
 def load_policy_spec(kind: str, model: str | Path | None = None) -> PolicySpec:
     """A ``PolicySpec`` of a kind, its env kwargs read next to the model.
 
-    The env kwargs of a model come from ``<model>.json`` (the shipped models' record:
-    ``env_kwargs``, ``algo``) or, for a model inside a ``vsgym train`` run folder, from
-    the run's ``config.yml`` (and the algorithm from its ``args.yml``). "analytic" has no
-    model.
+    The env of a model comes from ``<model>.json`` (the records of the shipped models and
+    of ``vsgym train`` runs: ``env_id``, ``env_kwargs``, ``algo``) or, for a model inside
+    a ``vsgym train`` run folder without records, from the run's ``args.yml`` (env id,
+    algorithm) and ``config.yml`` (``env_kwargs``). A variant id's own arguments
+    (``_id_kwargs``) come first, then the recorded ``env_kwargs``. "analytic" has no model.
     """
     if kind not in POLICIES:
         raise ValueError(f"policy must be one of {', '.join(POLICIES)}; got {kind!r}")
@@ -153,24 +176,23 @@ def load_policy_spec(kind: str, model: str | Path | None = None) -> PolicySpec:
     record = path.with_suffix(".json")
     if record.is_file():
         meta = json.loads(record.read_text(encoding="utf-8"))
-        return PolicySpec(kind, str(path), dict(meta["env_kwargs"]), meta.get("algo", "ppo"))
+        kwargs = {**_id_kwargs(meta.get("env_id"), path), **meta["env_kwargs"]}
+        return PolicySpec(kind, str(path), kwargs, meta.get("algo", "ppo"))
     config = path.parent / "config.yml"
     if config.is_file():
         import yaml
 
         meta = yaml.safe_load(config.read_text(encoding="utf-8"))
         args = path.parent / "args.yml"
-        algo = (
-            yaml.safe_load(args.read_text(encoding="utf-8")).get("algo")
-            if args.is_file()
-            else path.parent.parent.name
-        )
+        args = yaml.safe_load(args.read_text(encoding="utf-8")) if args.is_file() else {}
+        algo = args.get("algo", path.parent.parent.name)
         if not isinstance(algo, str) or algo.lower() not in ALGOS:
             raise ValueError(
                 f"the algorithm of {str(path)!r} must be one of {', '.join(ALGOS)}, got {algo!r}"
             )
         algo = algo.lower()
-        return PolicySpec(kind, str(path), dict(meta.get("env_kwargs") or {}), algo)
+        kwargs = {**_id_kwargs(args.get("env"), path), **(meta.get("env_kwargs") or {})}
+        return PolicySpec(kind, str(path), kwargs, algo)
     raise ValueError(f"no {record.name} nor config.yml next to {str(path)!r}: env unknown")
 
 

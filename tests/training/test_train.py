@@ -461,25 +461,28 @@ def test_the_wheel_ships_the_hyperparameter_files(tmp_path):
 
 
 def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny_ppo):
+    """A run on a variant id trains gym.make(id); the comparison finds the id's arguments."""
+    import shutil
+
+    from gymnasium import spec as gym_spec
     from stable_baselines3 import PPO
 
-    from vsgym.envs import RESIDUAL_ENV_ID
+    from vsgym.envs import RESIDUAL_ENV_ID, RESIDUAL_ERROR_GAIN_ID
     from vsgym.training.compare import load_policy_spec
 
-    hp = tiny_ppo
     result = train(
-        RESIDUAL_ENV_ID,
+        RESIDUAL_ERROR_GAIN_ID,
         "ppo",
         timesteps=128,
         log_folder=tmp_path / "logs",
-        hyperparams=hp,
-        env_kwargs={"base": "points", "max_episode_steps": 40},
+        hyperparams=tiny_ppo,
+        env_kwargs={"max_episode_steps": 40},
         eval_freq=64,
         eval_episodes=1,
         save_freq=128,
     )
-    model = PPO.load(result.run_dir / "model.zip", device="cpu")
-    env = make_env(RESIDUAL_ENV_ID, base="points", max_episode_steps=40)
+    env = make_env(RESIDUAL_ERROR_GAIN_ID, max_episode_steps=40)
+    model = PPO.load(result.run_dir / "model.zip", env=env, device="cpu")  # 49 observations
     obs, info = env.reset(seed=2)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action) and np.all(np.isfinite(action))
@@ -488,8 +491,20 @@ def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny_ppo):
     _, _, _, _, info = env.step(np.zeros(6))
     np.testing.assert_array_equal(info["applied_action"], base)
     env.close()
-    spec = load_policy_spec("residual", result.run_dir / "best_model.zip")
-    assert spec.algo == "ppo" and spec.env_kwargs["base"] == "points"
+    registered = {k: gym_spec(RESIDUAL_ERROR_GAIN_ID).kwargs[k]
+                  for k in ("base", "failure_penalty", "error_gain")}  # fmt: skip
+    expected = {**registered, "max_episode_steps": 40}
+    spec = load_policy_spec("residual", result.run_dir / "best_model.zip")  # its record
+    assert spec.algo == "ppo" and spec.env_kwargs == expected
+    for name in ("best_model.json", "model.json"):  # a run folder without records
+        (result.run_dir / name).unlink()
+    assert load_policy_spec("residual", result.run_dir / "best_model.zip").env_kwargs == expected
+    other = tmp_path / "zoom"
+    other.mkdir()
+    shutil.copy(result.run_dir / "best_model.zip", other / "m.zip")
+    (other / "m.json").write_text('{"env_id": "vsgym/ZoomControl-v0", "env_kwargs": {}}')
+    with pytest.raises(ValueError, match=f"not on {RESIDUAL_ENV_ID} or a variant"):
+        load_policy_spec("residual", other / "m.zip")
 
 
 def test_resume_drops_the_logs_of_the_abandoned_stretch(tmp_path, tiny_ppo):
