@@ -9,6 +9,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import vsgym.envs
 from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_CONTROL_ID
 from vsgym.envs.policies import AnalyticPolicy
+from vsgym.envs.servo_env import env_parts
 
 FAST = {"control": "kinematic"}
 
@@ -23,7 +24,7 @@ def servo_id(request):
     return request.param
 
 
-def test_ids_are_registered_with_a_time_limit():
+def test_ids_end_their_episodes_at_their_own_horizon():
     servo = {
         "vsgym/PinholeServo-v0",
         "vsgym/ZoomServo-v0",
@@ -32,9 +33,19 @@ def test_ids_are_registered_with_a_time_limit():
     }
     assert set(SERVO_ENV_IDS) == servo
     assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+    for eid in ENV_IDS:  # no registered time limit that could disagree with the horizon
+        assert gym.spec(eid).max_episode_steps is None
     for eid in SERVO_ENV_IDS + (RESIDUAL_ENV_ID,):
-        assert gym.spec(eid).max_episode_steps == vsgym.envs.MAX_EPISODE_STEPS
-    assert gym.spec("vsgym/ZoomControl-v0").max_episode_steps == vsgym.envs.ZOOM_CONTROL_HORIZON
+        assert env_parts(eid)[1].horizon == vsgym.envs.MAX_EPISODE_STEPS
+    assert env_parts(ZOOM_CONTROL_ID)[1].horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
+
+
+def test_a_static_servo_episode_is_truncated_at_its_horizon():
+    env = gym.make("vsgym/PinholeServo-v0", horizon=5, control="kinematic")
+    env.reset(seed=0)
+    ends = [env.step(np.zeros(6))[2:4] for _ in range(5)]
+    assert ends == [(False, False)] * 4 + [(False, True)]
+    env.close()
 
 
 @pytest.mark.parametrize("obs_mode", ["features", "image", "dict"])
@@ -227,3 +238,36 @@ def test_evaluate_rejects_unknown_env_and_controller(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "--env", "vsgym/PinholeServo-v0", "--controller", "lines"])
     assert "controller must be one of" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("view", "size", "shape"),
+    [
+        ("camera", (None, None), (128, 128, 3)),
+        ("camera", (160, None), (160, 160, 3)),
+        ("outside", (None, None), (480, 480, 3)),
+        ("side_by_side", (None, None), (480, 608, 3)),
+        ("side_by_side", (560, 240), (240, 560, 3)),
+    ],
+)
+def test_render_view_and_size(view, size, shape):
+    env = gym.make(
+        "vsgym/PinholeServo-v0", render_mode="rgb_array", render_view=view,
+        render_width=size[0], render_height=size[1], **FAST,
+    )  # fmt: skip
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == shape and frame.dtype == np.uint8
+    assert frame.std() > 5  # a real scene, not a blank image
+    if view == "outside":  # the arm moves in the outside view
+        for _ in range(20):
+            env.step(np.array([1.0, 0, 0, 0, 0, 0]))
+        assert np.abs(env.render().astype(int) - frame).mean() > 0.5
+    env.close()
+
+
+def test_bad_render_arguments_raise():
+    with pytest.raises(ValueError, match="render_view"):
+        gym.make("vsgym/PinholeServo-v0", render_view="top")
+    with pytest.raises(ValueError, match="render_width"):
+        gym.make("vsgym/PinholeServo-v0", render_width=0)
