@@ -16,7 +16,7 @@ from vsgym.training.algorithms import (
 from vsgym.training.train import make_env
 
 ENV = "vsgym/PinholeServo-v0"
-CHEAP = {"control": "kinematic", "max_episode_steps": 5}
+CHEAP = {"control": "kinematic", "horizon": 5}
 SMALL = {"net_arch": [8]}
 # a DDPG zip reads as TD3: the same policy class and attributes, the same actor
 EXPECTED = {name: ("td3" if name == "ddpg" else name) for name in ALGORITHMS}

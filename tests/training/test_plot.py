@@ -11,7 +11,7 @@ from vsgym.training.curves import RunCurve, find_runs, mean_band, read_run
 from vsgym.training.train import train
 
 ENV = "vsgym/PinholeServo-v0"
-CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 30}
+CHEAP = {"control": "kinematic", "difficulty": 0.3, "horizon": 30}
 
 
 @pytest.fixture(scope="module")

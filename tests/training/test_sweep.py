@@ -12,7 +12,7 @@ def sweep_argv(tmp_path, hp, name, workers):
     return [
         "sweep", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--seeds", "0", "1",
         "--set", "learning_rate=1e-3,3e-4", "--timesteps", "128", "--hyperparams", str(hp),
-        "--env-kwargs", "control=kinematic", "difficulty=0.3", "max_episode_steps=40",
+        "--env-kwargs", "control=kinematic", "difficulty=0.3", "horizon=40",
         "--eval-freq", "64", "--eval-episodes", "2", "--save-freq", "128",
         "--log-folder", str(tmp_path / "logs"), "--name", name, "--workers", workers,
     ]  # fmt: skip

@@ -26,7 +26,7 @@ from vsgym.training.train import (
 )
 
 ENV = "vsgym/PinholeServo-v0"
-CHEAP = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 40}
+CHEAP = {"control": "kinematic", "difficulty": 0.3, "horizon": 40}
 TINY_SAC = """
 default:
   buffer_size: 1000
@@ -160,7 +160,7 @@ def test_tiny_ppo_run_writes_the_run_folder(tmp_path, capsys, tiny_ppo):
     logs = tmp_path / "logs"
     argv = ["train", "--env", ENV, "--algo", "PPO", "--timesteps", "128", "--log-folder",
             str(logs), "--hyperparams", str(hp), "--env-kwargs", "control=kinematic",
-            "difficulty=0.3", "max_episode_steps=40", "--eval-freq", "64", "--eval-episodes",
+            "difficulty=0.3", "horizon=40", "--eval-freq", "64", "--eval-episodes",
             "2", "--save-freq", "64", "--set", "n_epochs=2", "--set",
             "policy_kwargs.net_arch=[8,8]", "--final-episodes", "2"]  # fmt: skip
     assert main(argv) == 0
@@ -212,7 +212,7 @@ def test_tiny_ppo_run_writes_the_run_folder(tmp_path, capsys, tiny_ppo):
     summary = tmp_path / "best.json"
     argv = ["evaluate", "--env", ENV, "--model", str(run_dir / "best_model.zip"), "--episodes",
             "2", "--seed", str(EVAL_SEED), "--env-kwargs", "control=kinematic",
-            "difficulty=0.3", "max_episode_steps=40", "--json", str(summary), "--out",
+            "difficulty=0.3", "horizon=40", "--json", str(summary), "--out",
             str(tmp_path / "fig"), "--video", str(tmp_path / "first.gif")]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads(summary.read_text())
@@ -272,7 +272,7 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
     assert [e["timesteps"] for e in evals][-1] == 192
     # the monitor log keeps the episodes of both segments
     monitor = (run_dir / "monitor" / "0.monitor.csv").read_text().splitlines()
-    assert len(monitor) > 2 + 192 // CHEAP["max_episode_steps"] - 1
+    assert len(monitor) > 2 + 192 // CHEAP["horizon"] - 1
 
 
 def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
@@ -285,7 +285,7 @@ def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
     logs = tmp_path / "logs"
     cmd = [sys.executable, "-m", "vsgym.cli", "train", "--env", ENV, "--algo", "ppo",
            "--timesteps", "100000", "--log-folder", str(logs), "--hyperparams",
-           str(tiny_ppo), "--env-kwargs", "control=kinematic", "max_episode_steps=40",
+           str(tiny_ppo), "--env-kwargs", "control=kinematic", "horizon=40",
            "--save-freq", "64", "--eval-freq", "100000", "--no-progress"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
@@ -334,7 +334,7 @@ def test_tiny_tqc_run_resumes_and_evaluates(tmp_path, tiny, capsys):
     shutil.copy(result.run_dir / "model.zip", bare)
     assert algorithm_from_zip(bare) == "tqc"
     argv = ["evaluate", "--env", ENV, "--model", str(bare), "--episodes", "1",
-            "--env-kwargs", "control=kinematic", "max_episode_steps=5"]  # fmt: skip
+            "--env-kwargs", "control=kinematic", "horizon=5"]  # fmt: skip
     assert main(argv) == 0
     assert f"model: {bare} (tqc)" in capsys.readouterr().out
 
@@ -482,12 +482,12 @@ def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny_ppo):
         timesteps=128,
         log_folder=tmp_path / "logs",
         hyperparams=tiny_ppo,
-        env_kwargs={"max_episode_steps": 40},
+        env_kwargs={"horizon": 40},
         eval_freq=64,
         eval_episodes=1,
         save_freq=128,
     )
-    env = make_env(RESIDUAL_ERROR_GAIN_ID, max_episode_steps=40)
+    env = make_env(RESIDUAL_ERROR_GAIN_ID, horizon=40)
     model = PPO.load(result.run_dir / "model.zip", env=env, device="cpu")  # 49 observations
     obs, info = env.reset(seed=2)
     action, _ = model.predict(obs, deterministic=True)
@@ -499,7 +499,7 @@ def test_tiny_residual_run_saves_loads_and_keeps_the_base(tmp_path, tiny_ppo):
     env.close()
     registered = {k: gym_spec(RESIDUAL_ERROR_GAIN_ID).kwargs[k]
                   for k in ("base", "failure_penalty", "error_gain")}  # fmt: skip
-    expected = {**registered, "max_episode_steps": 40}
+    expected = {**registered, "horizon": 40}
     spec = load_policy_spec("residual", result.run_dir / "best_model.zip")  # its record
     assert spec.algo == "ppo" and spec.env_kwargs == expected
     for name in ("best_model.json", "model.json"):  # a run folder without records

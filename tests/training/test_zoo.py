@@ -83,7 +83,7 @@ def test_rl_zoo3_trains_on_a_vsgym_env_and_vsgym_evaluates_its_model(tmp_path, c
     # no record beside the zip: vsgym evaluate reads PPO from the zip's data
     out = tmp_path / "eval.json"
     argv = ["evaluate", "--env", "vsgym/PinholeServo-v0", "--model", str(model), "--episodes",
-            "1", "--env-kwargs", "max_episode_steps=20", "--json", str(out)]  # fmt: skip
+            "1", "--env-kwargs", "horizon=20", "--json", str(out)]  # fmt: skip
     assert main(argv) == 0
     doc = json.loads(out.read_text())
     assert doc["algo"] == "ppo" and doc["episodes"] == 1
