@@ -1,9 +1,11 @@
 """Training, evaluation and comparisons with stable-baselines3 (``vsgym.training``).
 
 Depends on ``vsgym.envs``; needs the ``[train]`` extra (install torch==2.13.0 first).
-``train`` runs ``vsgym train``: hyperparameters from ``hyperparams/<algo>.yml``
-(``vsgym.training.config``), run folders, checkpoints, held-out evaluation and resume
-(``vsgym.training.train``). Importing this package does not import torch or SB3.
+``train`` runs ``vsgym train`` (PPO, SAC, sb3-contrib's TQC: ``algorithms``):
+hyperparameters from ``hyperparams/<algo>.yml`` (``vsgym.training.config``), run folders,
+checkpoints, held-out evaluation, records beside the models and resume
+(``vsgym.training.train``); ``curves`` reads the runs' evaluations for ``vsgym plot``.
+Importing this package does not import torch or SB3.
 """
 
 from vsgym.training.config import ALGOS, load_hyperparams, make_config

@@ -77,3 +77,18 @@ def test_a_model_refused_on_the_wrong_id_names_its_id(tmp_path):
     with pytest.raises(ValueError, match="vsgym/ResidualServoErrorGain-v0"):
         policy.reset(env)
     env.close()
+
+
+def test_evaluate_notes_when_a_model_runs_on_another_env_than_its_record(capsys):
+    from vsgym.cli import main
+    from vsgym.envs.policies import ZOOM_AGENT_MODEL
+
+    common = ["evaluate", "--model", str(ZOOM_AGENT_MODEL), "--episodes", "1"]
+    assert main(common + ["--env", "vsgym/ZoomControlFast-v0", "--env-kwargs", "horizon=3"]) == 0
+    out = capsys.readouterr().out
+    assert "(ppo)" in out and "note:" not in out
+    # rendered detection instead of the fast path it was trained on: said, not refused
+    assert main(common + ["--env", "vsgym/ZoomControl-v0", "--env-kwargs", "horizon=3"]) == 0
+    assert "note: its record says it was trained on vsgym/ZoomControlFast-v0" in (
+        capsys.readouterr().out
+    )

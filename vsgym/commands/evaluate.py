@@ -26,6 +26,21 @@ def _kv(text: str) -> tuple[str, object]:
     return key, _literal(value)
 
 
+def _trained_on(model: Path) -> tuple[str, dict] | None:
+    """(env id, env_kwargs) of a model's record beside its zip, where it has one."""
+    import json
+
+    record = model.with_suffix(".json")
+    if not record.is_file():
+        return None
+    meta = json.loads(record.read_text(encoding="utf-8"))
+    if not isinstance(meta, dict) or not isinstance(meta.get("env_id"), str):
+        return None
+    if "base_env_id" in meta:  # the variant id holds its env_kwargs already
+        return meta["env_id"], {}
+    return meta["env_id"], dict(meta.get("env_kwargs") or {})
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``evaluate`` sub-command."""
     p = sub.add_parser(
@@ -165,6 +180,16 @@ def run(args: argparse.Namespace) -> int:
     )
     if isinstance(policy, ModelPolicy):
         print(f"  model: {policy.path} ({policy.algorithm})")
+        trained_on = _trained_on(policy.path)
+        missing = object()
+        if trained_on is not None and (  # another env, or a training argument changed
+            trained_on[0] != args.env
+            or any(env_kwargs.get(k, missing) != v for k, v in trained_on[1].items())
+        ):
+            print(
+                f"  note: its record says it was trained on {trained_on[0]} with env_kwargs "
+                f"{trained_on[1]}; this evaluation ran {args.env} with {env_kwargs}"
+            )
     if args.json is not None:
         write_json(args.json, summary)
         print(f"  json: {args.json}")
