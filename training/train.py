@@ -416,10 +416,11 @@ def write_records(
 
     A record says what its model is and how it was made: env id and ``env_kwargs``
     (``gym.make(env_id, **env_kwargs)`` is the env it ran on), algorithm, the command
-    lines, budget and steps trained, wall time over every invocation, the evaluations
-    (summaries) and the best one, the hyperparameters, the final held-out evaluation
-    where one ran (``final_evaluation.json``) and the package versions. ``vsgym
-    evaluate --model`` and ``ModelPolicy`` read the algorithm from it.
+    lines, budget and steps trained, wall time over every invocation (a killed one counts
+    up to its last evaluation), the evaluations (summaries) and the best one, the
+    hyperparameters, the final held-out evaluation where one ran
+    (``final_evaluation.json``) and the package versions. ``vsgym evaluate --model`` and
+    ``ModelPolicy`` read the algorithm from it.
 
     Args:
         run_dir: the run folder.
@@ -746,6 +747,7 @@ def train(
 
     if resume:  # the truncated logs' best model (or none) gets its record now
         records()
+    model = None
     try:
         if ckpt is not None:
             model = cls.load(
@@ -794,8 +796,6 @@ def train(
             )
             try:
                 with warnings.catch_warnings():
-                    # a DummyVecEnv evaluates a SubprocVecEnv's policy: same envs, on purpose
-                    warnings.filterwarnings("ignore", message="Training and eval env are not of")
                     warnings.filterwarnings("ignore", message="rich is experimental")
                     model.learn(
                         remaining,
@@ -813,7 +813,7 @@ def train(
         venv.close()
         eval_env.close()
         clock()
-        segment["end_timesteps"] = int(model.num_timesteps) if "model" in locals() else None
+        segment["end_timesteps"] = None if model is None else int(model.num_timesteps)
         write_json(run_dir / "evaluations.json", evaluations)
     final = None
     if final_episodes > 0:
