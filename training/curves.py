@@ -68,7 +68,8 @@ def find_runs(paths: Iterable[str | os.PathLike]) -> list[Path]:
     """The run folders of ``paths``: each a run folder or a folder holding run folders.
 
     A folder with ``evaluations.json`` is a run; any other folder stands for every run
-    below it (a ``--log-folder``, an ``<algo>`` folder, a sweep), in name order.
+    below it (a ``--log-folder``, an ``<algo>`` folder, a sweep), in name order, less the
+    runs a sweep set aside (``<run>.failed``, ``<run>.failed-<k>``) and hidden folders.
 
     Raises:
         ValueError: a path that does not exist, or a folder without any run.
@@ -81,7 +82,14 @@ def find_runs(paths: Iterable[str | os.PathLike]) -> list[Path]:
         if (path / "evaluations.json").is_file():
             runs = [path]
         else:
-            runs = sorted(p.parent for p in path.rglob("evaluations.json"))
+            runs = sorted(
+                p.parent
+                for p in path.rglob("evaluations.json")
+                if not any(
+                    ".failed" in part or part.startswith(".")
+                    for part in p.parent.relative_to(path).parts
+                )
+            )
         if not runs:
             raise ValueError(
                 f"{str(path)!r} holds no run: a vsgym train run folder has evaluations.json"

@@ -40,8 +40,13 @@ def test_plot_draws_the_mean_and_band_of_two_runs(runs, tmp_path, capsys):
         np.testing.assert_allclose(curve[metric]["mean"], values.mean(axis=0))
         np.testing.assert_allclose(curve[metric]["std"], values.std(axis=0))
     assert "ppo on vsgym/PinholeServo-v0: 2 run(s)" in capsys.readouterr().out
-    # the log folder stands for the runs below it
+    # the log folder stands for the runs below it, less a sweep's failed tries
+    import shutil
+
+    aside = runs[0].with_name(runs[0].name + ".failed")
+    shutil.copytree(runs[0], aside)
     assert find_runs([runs[0].parent.parent]) == runs
+    shutil.rmtree(aside)
     assert read_run(runs[1]).seed == 1
 
 
