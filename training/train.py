@@ -37,8 +37,9 @@ the final evaluation runs on ``TEST_SEED + k``, seeds neither training nor selec
 The env trained is exactly ``gym.make(env_id, **env_kwargs)`` with the ``env_kwargs``
 given here (``--env-kwargs``): hyperparameter files hold no env settings.
 
-(Over 500 lines: the run folder, the checkpoints, the evaluation callback and the resume
-that truncates the logs all act on one run-folder layout.)
+(Over 500 lines: the run folder, the checkpoints, the evaluation callback, the records
+beside the models and the resume that truncates the logs all act on one run-folder
+layout.)
 """
 
 from __future__ import annotations
