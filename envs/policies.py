@@ -386,7 +386,9 @@ class ModelPolicy:
     TRPO, ARS, CrossQ). The algorithm is the one its record names (``algo`` in
     ``<model>.json`` beside the zip, as the shipped models and ``vsgym train`` runs have,
     or in ``args.yml`` of its run folder), else the one the zip's saved data tells
-    (``vsgym.training.algorithms.algorithm_of_model``).
+    (``vsgym.training.algorithms.algorithm_of_model``). A model trained with
+    ``normalize: true`` sees its observations normalized with the ``VecNormalize``
+    statistics saved beside it (``<zip stem>_vecnormalize.pkl``).
 
     Args:
         model: path of an SB3 model zip.
@@ -405,6 +407,7 @@ class ModelPolicy:
         self.path = path
         self.deterministic = deterministic
         self._model = None
+        self._norm = None
 
     @property
     def algorithm(self) -> str:
@@ -422,13 +425,14 @@ class ModelPolicy:
     def model(self):
         """The SB3 model, loaded on first use (so that the policy pickles to workers)."""
         if self._model is None:
-            from vsgym.training.algorithms import load_model
+            from vsgym.training.algorithms import load_model, load_normalization
 
+            self._norm = load_normalization(self.path)  # VecNormalize statistics, if any
             self._model = load_model(self.path, algo=self.algorithm)
         return self._model
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_model": None}
+        return {**self.__dict__, "_model": None, "_norm": None}
 
     def reset(self, env) -> None:
         """Check that the model fits the env's spaces (observations and actions)."""
@@ -456,8 +460,11 @@ class ModelPolicy:
         return ""
 
     def __call__(self, obs) -> np.ndarray:
-        """The model's action for ``obs``."""
-        action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        """The model's action for ``obs`` (normalized as in training, where it was)."""
+        model = self.model
+        if self._norm is not None:
+            obs = self._norm.normalize_obs(obs)
+        action, _ = model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32)
 
 

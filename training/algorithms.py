@@ -35,6 +35,8 @@ __all__ = [
     "algorithm_from_zip",
     "algorithm_of_model",
     "load_model",
+    "normalization_file",
+    "load_normalization",
 ]
 
 
@@ -213,3 +215,27 @@ def load_model(path: str | os.PathLike, env=None, algo: str | None = None):
     """
     name = algorithm_of_model(path) if algo is None else algo
     return get_algorithm(name).sb3_class().load(path, env=env, device="cpu")
+
+
+def normalization_file(path: str | os.PathLike) -> Path:
+    """The ``VecNormalize`` statistics saved beside a model zip: ``<stem>_vecnormalize.pkl``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}_vecnormalize.pkl")
+
+
+def load_normalization(path: str | os.PathLike):
+    """The observation normalization of a model zip, or None where it has no statistics.
+
+    Returns:
+        SB3's ``VecNormalize`` of the training run (without its env), frozen
+        (``training=False``): ``normalize_obs(obs)`` gives what the model was trained on.
+    """
+    import pickle
+
+    stats = normalization_file(path)
+    if not stats.is_file():
+        return None
+    with open(stats, "rb") as fh:
+        norm = pickle.load(fh)  # the run's own file, as SB3's VecNormalize.load reads it
+    norm.training = False
+    return norm

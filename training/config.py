@@ -122,9 +122,18 @@ class PolicyConfig:
 
 @dataclass(frozen=True)
 class _Common:
+    """The hyperparameters of every algorithm.
+
+    ``normalize`` (rl-zoo3's key) wraps the training envs in SB3's ``VecNormalize``
+    (observations and rewards, with the algorithm's ``gamma``); its statistics are saved
+    beside every model zip (``<zip stem>_vecnormalize.pkl``), and the model's evaluations
+    and ``ModelPolicy`` normalize observations with them.
+    """
+
     n_timesteps: int = _kind("int+", 100_000)
     n_envs: int = _kind("int+", 1)
     policy: str = _kind("policy", "MlpPolicy")
+    normalize: bool = _kind("bool", False)
     env_kwargs: dict[str, Any] = _kind("mapping", factory=dict)
     learning_rate: float | str = _kind("schedule", 3e-4)
     batch_size: int = _kind("int+", 64)
@@ -172,7 +181,7 @@ class TQCConfig(SACConfig):
     top_quantiles_to_drop_per_net: int = _kind("int", 2)
 
 
-_NOT_MODEL_ARGS = ("n_timesteps", "n_envs", "policy", "env_kwargs", "policy_kwargs")
+_NOT_MODEL_ARGS = ("n_timesteps", "n_envs", "policy", "normalize", "env_kwargs", "policy_kwargs")
 
 
 def _bad(where: str, key: str, value: Any, allowed: str) -> ValueError:

@@ -57,7 +57,7 @@ from pathlib import Path
 from typing import Any
 
 from vsgym.io import atomic_write, write_json
-from vsgym.training.algorithms import get_algorithm, trainable_algorithm
+from vsgym.training.algorithms import get_algorithm, normalization_file, trainable_algorithm
 from vsgym.training.config import (
     apply_overrides,
     config_to_dict,
@@ -221,14 +221,19 @@ def _truncate_logs(run_dir: Path, steps: int, n_envs: int) -> dict[int, float]:
                     if best is None
                     else (run_dir / "checkpoints" / f"model_{best['timesteps']}_steps.zip")
                 )
+                target = run_dir / "best_model.zip"
                 if source is not None and source.is_file():
-                    data = source.read_bytes()
-                    atomic_write(
-                        run_dir / "best_model.zip", lambda tmp: Path(tmp).write_bytes(data)
-                    )
+                    for src, dst in (  # the statistics first, as _save_model writes them
+                        (normalization_file(source), normalization_file(target)),
+                        (source, target),
+                    ):
+                        if src.is_file():
+                            data = src.read_bytes()
+                            atomic_write(dst, lambda tmp, d=data: Path(tmp).write_bytes(d))
                 else:
-                    (run_dir / "best_model.zip").unlink(missing_ok=True)
-                    (run_dir / "best_model.json").unlink(missing_ok=True)
+                    for path in (target, run_dir / "best_model.json"):
+                        path.unlink(missing_ok=True)
+                    normalization_file(target).unlink(missing_ok=True)
                     best = None
             evaluations.update(evaluations=kept_evals, best=best)
             write_json(record, evaluations)
@@ -249,8 +254,20 @@ def _logger(run_dir: Path, name: str, purge_step: int | None, verbose: int):
     return Logger(folder=folder, output_formats=formats)
 
 
+def _save_model(model: Any, path: Path) -> Path:
+    """Save the ``VecNormalize`` statistics (where the run has them), then the model zip.
+
+    Each atomically, so a model zip that exists always has its statistics beside it
+    (``normalization_file``).
+    """
+    norm = model.get_vec_normalize_env()
+    if norm is not None:
+        atomic_write(normalization_file(path), lambda tmp: norm.save(tmp))
+    return atomic_write(path, lambda tmp: model.save(tmp))
+
+
 def _save_checkpoint(model: Any, folder: Path) -> Path:
-    """Save the replay buffer (off-policy) first, then the model, each atomically.
+    """Save the replay buffer (off-policy) first, then the model (``_save_model``).
 
     A model checkpoint that exists therefore always has its replay buffer beside it.
     """
@@ -260,7 +277,7 @@ def _save_checkpoint(model: Any, folder: Path) -> Path:
             folder / f"model_replay_buffer_{steps}_steps.pkl",
             lambda tmp: model.save_replay_buffer(tmp),
         )
-    return atomic_write(folder / f"model_{steps}_steps.zip", lambda tmp: model.save(tmp))
+    return _save_model(model, folder / f"model_{steps}_steps.zip")
 
 
 def _better(record: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
@@ -284,7 +301,9 @@ def evaluate_model(model: Any, env: Any, episodes: int, seed: int) -> dict[str, 
     are what ``vsgym evaluate --model ... --seed 10000 --episodes <eval_episodes>`` gives.
 
     Args:
-        model: an SB3 model.
+        model: an SB3 model; where its env is a ``VecNormalize``, observations are
+            normalized with its current statistics (as ``ModelPolicy`` does from the
+            statistics saved beside the zip).
         env: the env, wrapped in ``gymnasium.wrappers.RecordEpisodeStatistics``.
         episodes: number of episodes.
         seed: the seed of episode 0.
@@ -297,7 +316,11 @@ def evaluate_model(model: Any, env: Any, episodes: int, seed: int) -> dict[str, 
 
     from vsgym.envs.evaluation import run_episode
 
+    norm = model.get_vec_normalize_env()  # the training statistics, not updated here
+
     def policy(obs):
+        if norm is not None:
+            obs = norm.normalize_obs(obs)
         return model.predict(obs, deterministic=True)[0]
 
     rewards, lengths, success, t_err, r_err = [], [], [], [], []
@@ -375,7 +398,7 @@ def _callbacks(
             evaluations["evaluations"].append(record)
             if _better(record, self.best):
                 self.best = record
-                atomic_write(run_dir / "best_model.zip", lambda tmp: self.model.save(tmp))
+                _save_model(self.model, run_dir / "best_model.zip")
                 evaluations["best"] = record
                 on_best()
             write_json(run_dir / "evaluations.json", evaluations)
@@ -714,6 +737,19 @@ def train(
     for rank, t_start in t_starts.items():  # the monitor's t goes on from its header
         if rank < config.n_envs:
             venv.set_attr("t_start", t_start, indices=[rank])
+    if config.normalize:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        stats = None if ckpt is None else normalization_file(ckpt[1])
+        if stats is not None and stats.is_file():  # the statistics go on from there
+            venv = VecNormalize.load(str(stats), venv)
+        else:
+            if stats is not None:
+                warnings.warn(
+                    f"{stats} is missing: the resumed run starts new normalization statistics",
+                    stacklevel=2,
+                )
+            venv = VecNormalize(venv, gamma=config.gamma)
     from gymnasium.wrappers import RecordEpisodeStatistics
 
     eval_env = RecordEpisodeStatistics(make_env(env_id, **config.env_kwargs))
@@ -809,7 +845,7 @@ def train(
                 _save_checkpoint(model, run_dir / "checkpoints")
                 raise
             _save_checkpoint(model, run_dir / "checkpoints")
-        atomic_write(run_dir / "model.zip", lambda tmp: model.save(tmp))
+        _save_model(model, run_dir / "model.zip")
     finally:
         venv.close()
         eval_env.close()

@@ -339,6 +339,36 @@ def test_tiny_tqc_run_resumes_and_evaluates(tmp_path, tiny, capsys):
     assert f"model: {bare} (tqc)" in capsys.readouterr().out
 
 
+def test_normalized_run_saves_its_statistics_beside_every_model(tmp_path, tiny_ppo, capsys):
+    """normalize: true (VecNormalize): evaluations, evaluate --model and resume agree."""
+    from vsgym.training.algorithms import load_normalization, normalization_file
+
+    first = tiny_train(tmp_path, tiny_ppo, timesteps=128, overrides={"normalize": True})
+    run_dir = first.run_dir
+    assert yaml.safe_load((run_dir / "config.yml").read_text())["normalize"] is True
+    for name in ("best_model.zip", "model.zip", "checkpoints/model_64_steps.zip"):
+        assert normalization_file(run_dir / name).is_file(), name
+    norm = load_normalization(run_dir / "model.zip")
+    assert norm.obs_rms.count > 128 and not norm.training  # the training statistics, frozen
+    assert load_normalization(tmp_path / "elsewhere.zip") is None
+    # vsgym evaluate normalizes as the evaluations did: the same episodes
+    best = json.loads((run_dir / "evaluations.json").read_text())["best"]
+    out = tmp_path / "best.json"
+    kwargs = [f"{k}={v}" for k, v in CHEAP.items()]
+    argv = ["evaluate", "--env", ENV, "--model", str(run_dir / "best_model.zip"), "--episodes",
+            "2", "--seed", str(EVAL_SEED), "--env-kwargs", *kwargs, "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads(out.read_text())["final_translation_error_m"]["median"] == pytest.approx(
+        best["median_final_translation_error_m"], rel=1e-9
+    )
+    # a resumed run goes on with the checkpoint's statistics
+    result = train(ENV, "ppo", timesteps=192, log_folder=tmp_path / "logs", resume=True,
+                   eval_freq=64, eval_episodes=2, save_freq=64)  # fmt: skip
+    assert result.model.get_vec_normalize_env() is not None
+    count = load_normalization(run_dir / "checkpoints" / "model_192_steps.zip").obs_rms.count
+    assert count == pytest.approx(norm.obs_rms.count + 1 + 64)  # its first reset, 64 steps
+
+
 def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
     hp = tiny(TINY_SAC)
     first = tiny_train(tmp_path, hp, algo="sac", timesteps=48, save_freq=32, eval_freq=48)
