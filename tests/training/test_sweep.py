@@ -12,7 +12,7 @@ def sweep_argv(tmp_path, hp, name, workers):
     return [
         "sweep", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--seeds", "0", "1",
         "--set", "learning_rate=1e-3,3e-4", "--timesteps", "128", "--hyperparams", str(hp),
-        "--env-kwargs", "control=kinematic", "difficulty=0.3", "max_episode_steps=40",
+        "--env-kwargs", "control=kinematic", "difficulty=0.3", "horizon=40",
         "--eval-freq", "64", "--eval-episodes", "2", "--save-freq", "128",
         "--log-folder", str(tmp_path / "logs"), "--name", name, "--workers", workers,
     ]  # fmt: skip
@@ -29,7 +29,11 @@ def test_sweep_runs_every_setting_and_seed_the_same_on_1_and_2_workers(tmp_path,
         for run in doc["runs"]:
             assert (folder / run["run"] / "model.zip").is_file()
             assert run["timesteps"] == 128 and run["final"]["timesteps"] == 128
-            assert run["best"]["mean_reward"] >= run["final"]["mean_reward"]
+            best, final = run["best"], run["final"]  # success rate first, then return
+            assert (best["success_rate"], best["mean_reward"]) >= (
+                final["success_rate"],
+                final["mean_reward"],
+            )
         assert [s["params"] for s in doc["settings"]] == [
             {"learning_rate": 1e-3},
             {"learning_rate": 3e-4},
