@@ -51,7 +51,7 @@ test: $(VENV)/.dev lint
 # The shipped zoom agent (envs/models/zoom_agent.json records this command and its run),
 # then the comparison of docs/reproductions/zoom-control.md on 200 held-out seeds.
 zoom-agent: $(VENV)/.dev
-	$(BIN)/vsgym train --env vsgym/ZoomControl-v0 --algo ppo --seed 0 --log-folder runs/zoom-train \
+	$(BIN)/vsgym train --env vsgym/ZoomControlFast-v0 --algo ppo --seed 0 --log-folder runs/zoom-train \
 		--eval-freq 20000 --eval-episodes 20 --save-freq 10000
 
 # The rules tuned on training seeds with the agent's budget (25 x 20 = 500 episodes each),

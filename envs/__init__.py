@@ -79,7 +79,7 @@ ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
 # -- the ids of the shipped models' env settings -------------------------------------------
 # A model loads and runs on ``gym.make(id)`` of the id its record names, and ``vsgym train
 # --env ID`` trains exactly ``gym.make(ID)``: settings a model needs are an id of their own.
-# Each is a variant of a registered id (same entry point, time limit and arguments, plus
+# Each is a variant of a registered id (same entry point and arguments, plus
 # the ones below), so it follows whatever its base registers.
 
 from gymnasium.envs.registration import registry as _registry  # noqa: E402
