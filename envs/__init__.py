@@ -32,6 +32,7 @@ opening PyBullet.
 from gymnasium.envs.registration import register
 
 ENTRY_POINT = "vsgym.envs.servo_env:ServoEnv"
+BATCHED_ENTRY_POINT = "vsgym.envs.batched:BatchedServoEnv"
 
 _SPECS = {
     "vsgym/PinholeServo-v0": {"camera": "pinhole"},
@@ -54,7 +55,13 @@ MAX_EPISODE_STEPS = 300
 # No ``max_episode_steps``: an env's ``horizon`` argument is its only episode length (a
 # registered time limit could cut an episode before the horizon its reward counts on).
 for _id, _kwargs in _SPECS.items():
-    register(id=_id, entry_point=ENTRY_POINT, kwargs=_kwargs)
+    register(
+        id=_id,
+        entry_point=ENTRY_POINT,
+        kwargs=_kwargs,
+        # N sub-envs in numpy (vsgym.envs.batched): gym.make_vec(..., "vector_entry_point")
+        vector_entry_point=None if "target_speed" in _kwargs else BATCHED_ENTRY_POINT,
+    )
 
 # residual RL: a learned correction of an analytic controller's twist (base="none": pure RL)
 RESIDUAL_ENV_ID = "vsgym/ResidualServo-v0"
