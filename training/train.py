@@ -549,6 +549,7 @@ def train(
     overrides: Mapping[str, Any] | None = None,
     run_dir: str | os.PathLike | None = None,
     final_episodes: int = 0,
+    vec: str = "pybullet",
 ) -> TrainResult:
     """Train (or resume) an SB3 agent on a vsgym env.
 
@@ -582,6 +583,9 @@ def train(
             ``<log_folder>/<algo>/<env-name>_<n>`` (``vsgym sweep`` names its runs).
         final_episodes: episodes of the final evaluation of the best model on the test
             seeds (``final_evaluation``); 0 for none.
+        vec: "pybullet" (``n_envs`` PyBullet envs) or "batched" (the ``n_envs`` sub-envs
+            of ``vsgym.envs.batched`` stepped together in numpy, feature servo ids only;
+            the evaluations stay on the PyBullet env).
 
     Returns:
         The run folder, the model, its step counter and the final evaluation.
@@ -617,6 +621,8 @@ def train(
         raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
     if final_episodes < 0:
         raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
+    if vec not in ("pybullet", "batched"):
+        raise ValueError(f"vec must be 'pybullet' or 'batched', got {vec!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     log_folder = Path(log_folder)
@@ -634,6 +640,7 @@ def train(
             "eval_episodes": eval_episodes,
             "save_freq": save_freq,
             "resume": resume if isinstance(resume, bool) else str(resume),
+            "vec": vec,
         }
     command = command if command is not None else shlex.join(sys.argv)
     if resume and (overrides or run_dir is not None):
@@ -713,6 +720,10 @@ def train(
         )
     # check the env arguments first: a bad one fails here, with its name, before any file
     make_env(env_id, **config.env_kwargs).close()
+    if vec == "batched":
+        from vsgym.envs.sb3_vec import make_batched_vec_env
+
+        batched = make_batched_vec_env(env_id, config.n_envs, seed=train_seed, **config.env_kwargs)
     t_starts = _truncate_logs(run_dir, ckpt[0], config.n_envs) if resume else {}
     if resume:
         _write_yaml(run_dir / f"args-resume-{n_resume}.yml", args)
@@ -725,15 +736,23 @@ def train(
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    venv = make_vec_env(
-        make_env,
-        n_envs=config.n_envs,
-        seed=train_seed,
-        env_kwargs={"env_id": env_id, **config.env_kwargs},
-        monitor_dir=str(run_dir / "monitor"),
-        monitor_kwargs={"override_existing": not resume},
-        vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
-    )
+    if vec == "batched":
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        # one monitor file for every sub-env (not rewritten by a resumed run)
+        (run_dir / "monitor").mkdir(exist_ok=True)
+        monitor = None if resume else str(run_dir / "monitor" / "batched")
+        venv = VecMonitor(batched, filename=monitor)
+    else:
+        venv = make_vec_env(
+            make_env,
+            n_envs=config.n_envs,
+            seed=train_seed,
+            env_kwargs={"env_id": env_id, **config.env_kwargs},
+            monitor_dir=str(run_dir / "monitor"),
+            monitor_kwargs={"override_existing": not resume},
+            vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
+        )
     for rank, t_start in t_starts.items():  # the monitor's t goes on from its header
         if rank < config.n_envs:
             venv.set_attr("t_start", t_start, indices=[rank])

@@ -397,3 +397,27 @@ def test_sb3_adapter_trains_a_tiny_ppo():
     assert len(model.ep_info_buffer) > 0  # episodes ended and were counted
     action, _ = model.predict(venv.reset(), deterministic=True)
     assert action.shape == (16, 7)
+
+
+def test_vsgym_train_vec_batched_trains_and_evaluates_on_pybullet(tmp_path, tiny_ppo):
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    from vsgym.cli import main
+
+    logs = tmp_path / "logs"
+    argv = ["train", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--vec", "batched",
+            "--n-envs", "8", "--timesteps", "512", "--log-folder", str(logs), "--hyperparams",
+            str(tiny_ppo), "--env-kwargs", "control=kinematic", "max_episode_steps=20",
+            "--eval-freq", "256", "--eval-episodes", "1", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
+    assert "--vec batched" in (run_dir / "command.txt").read_text()
+    record = json.loads((run_dir / "evaluations.json").read_text())
+    assert [e["timesteps"] for e in record["evaluations"]] == [256, 512]
+    assert record["evaluations"][0]["episode_lengths"][0] <= 20  # on the PyBullet env
+    assert (run_dir / "monitor" / "batched.monitor.csv").read_text().count("\n") > 2
+    with pytest.raises(ValueError, match="vec"):
+        from vsgym.training.train import train
+
+        train("vsgym/PinholeServo-v0", "ppo", vec="gpu", log_folder=tmp_path)

@@ -79,6 +79,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "checkpoint; --timesteps is then the new total budget",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--vec",
+        choices=("pybullet", "batched"),
+        default="pybullet",
+        help="training envs: --n-envs PyBullet envs, or the batched numpy sub-envs of "
+        "vsgym.envs.batched (feature servo ids; evaluation stays on PyBullet)",
+    )
     p.set_defaults(func=run)
 
 
@@ -117,6 +124,8 @@ def command_line(args: argparse.Namespace) -> str:
         words += ["--resume"] + ([] if args.resume is True else [str(args.resume)])
     if args.no_progress:
         words.append("--no-progress")
+    if getattr(args, "vec", "pybullet") != "pybullet":
+        words += ["--vec", args.vec]
     return shlex.join(words)
 
 
@@ -161,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
             command=command_line(args),
             overrides=overrides or None,
             final_episodes=args.final_episodes,
+            vec=args.vec,
         )
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (vsgym.parallel.Interrupted)
         print(
