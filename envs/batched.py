@@ -29,13 +29,14 @@ import numpy as np
 from gymnasium.utils.seeding import np_random
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
+from scipy.spatial.transform import Rotation
 
 from vsgym._checks import choice, finite_scalar, positive_int
 from vsgym._types import Pose
 from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import scaled_pixels, servo_layout
 from vsgym.envs.servo_env import ServoEnv, constructor_arguments
-from vsgym.geometry import invert, pose_error, pose_from_rotvec, se3_exp, transform_points
+from vsgym.geometry import invert, pose_from_rotvec, transform_points
 
 __all__ = [
     "BatchedServoEnv",
@@ -348,7 +349,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
             raise ValueError(f"actions of sub-envs {bad} contain NaN or infinite values")
         a = np.clip(a, -1.0, 1.0)
-        self._T = self._T @ se3_exp(a[:, :6] * self.max_twist * self.dt)
+        self._move(a[:, :6] * self.max_twist * self.dt)
         if self.lens is not None:
             lens = self.lens
             rate = np.clip(a[:, 6] * lens.max_rate, -lens.max_rate, lens.max_rate)
@@ -356,7 +357,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         self._steps += 1
         uv, visible = self._measure(self._T, self._f)
         e = self._feature_error(uv, visible)
-        t_err, r_err = pose_error(self._T, self.goal)
+        t_err, r_err = self._pose_errors(self._T)
         success = (t_err < self.task.success_translation) & (r_err < self.task.success_rotation)
         lost = ~visible.all(axis=1)
         terms = servo_reward_terms(
@@ -389,7 +390,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         uv, visible = self._measure(T, f)
         e = self._feature_error(uv, visible)
         self._e_prev[idx] = e
-        t_err, r_err = pose_error(T, self.goal)
+        t_err, r_err = self._pose_errors(T)
         no = np.zeros(len(idx), dtype=bool)
         return self._observe(uv, visible, f), self._info(uv, visible, e, t_err, r_err, no, no, f)
 
@@ -444,6 +445,38 @@ class BatchedServoEnv(gym.vector.VectorEnv):
                 )
         return out
 
+    def _move(self, xi: np.ndarray) -> None:
+        """T_wc <- T_wc exp(xi) for body-frame twists times dt, xi (num_envs, 6).
+
+        ``vsgym.geometry.se3_exp`` without its (k, 3, 3) temporaries: the rotation from
+        ``Rotation.from_rotvec``, the translation J(omega) v = v + a omega x v + b omega x
+        (omega x v) with the same a, b (and their Taylor series for small angles).
+        """
+        v, w = xi[:, :3], xi[:, 3:]
+        R = Rotation.from_rotvec(w).as_matrix()
+        theta2 = np.einsum("ij,ij->i", w, w)
+        theta = np.sqrt(theta2)
+        small = theta < 1e-4
+        ts = np.where(small, 1.0, theta)
+        a = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+        b = np.where(small, 1.0 / 6.0 - theta2 / 120.0, (ts - np.sin(ts)) / ts**3)
+        wv = _cross(w, v)
+        t = v + a[:, None] * wv + b[:, None] * _cross(w, wv)
+        T = self._T
+        T[:, :3, 3] += np.einsum("kij,kj->ki", T[:, :3, :3], t)
+        T[:, :3, :3] = T[:, :3, :3] @ R
+
+    def _pose_errors(self, T: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """``vsgym.geometry.pose_error(T, goal)`` (m, rad), for the goal's fixed frame."""
+        trans = np.linalg.norm(T[:, :3, 3] - self.goal[:3, 3], axis=-1)
+        R = self.goal[:3, :3].T @ T[:, :3, :3]
+        axis = np.stack(
+            [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], -1
+        )
+        sin = 0.5 * np.sqrt(np.einsum("ij,ij->i", axis, axis))
+        cos = 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0)
+        return trans, np.arctan2(sin, cos)
+
     def _points_in_camera(self, T: Pose) -> np.ndarray:
         """(k, n, 3) target points in the frames of cameras at T_wc (k, 4, 4)."""
         return (self._X_w[None] - T[:, None, :3, 3]) @ T[:, :3, :3]
@@ -462,7 +495,8 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
         """``task.feature_error`` per sub-env: mean over visible points, 2 if none."""
         with np.errstate(invalid="ignore"):
-            d = np.linalg.norm((uv - self.uv_star) / self._size, axis=-1)
+            r = (uv - self.uv_star) / self._size
+            d = np.sqrt(np.einsum("...i,...i->...", r, r))
         count = visible.sum(axis=1)
         total = np.where(visible, d, 0.0).sum(axis=1)
         return np.where(count > 0, total / np.maximum(count, 1), _MAX_FEATURE_ERROR)
@@ -514,6 +548,13 @@ class _Acceptance:
     @property
     def rate(self) -> float:
         return (self.accepted + 1) / (self.drawn + 2)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (k, 3) arrays (``np.cross`` without its overhead)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
 
 
 def _noise_generator(seed: int | None) -> np.random.Generator:

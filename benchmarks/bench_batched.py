@@ -1,0 +1,111 @@
+"""Env steps per second, as ratios measured in one run: the batched numpy env at N = 1, 64
+and 1024 sub-envs, the PyBullet env (velocity and kinematic control) and panda-gym's
+PandaReach-v3, each with small actions and with uniform random actions (resets included).
+
+    python benchmarks/bench_batched.py [--steps 2000] [--repeats 3] [--json runs/bench.json]
+
+A protocol is one sequence of actions: "small", uniform in +-0.05 (the README's env
+benchmark), or "uniform", uniform in the whole action box as at the start of RL training,
+where episodes end (and resets cost) often. An episode that ends is reset (the batched
+env resets its sub-envs itself). Each rate is the best of ``--repeats`` timings.
+Needs panda-gym in the same environment (``make bench`` builds .venv-bench with it).
+"""
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import vsgym.envs  # noqa: F401
+
+ENV_ID = "vsgym/PinholeServo-v0"
+PROTOCOLS = {"small": 0.05, "uniform": 1.0}
+SIZES = (1, 64, 1024)
+
+
+def single_rate(env_id, kwargs, scale, steps, repeats, seed=0):
+    """Steps/s of one env through ``gym.make``, resets included (best of ``repeats``)."""
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-scale, scale, (steps,) + env.action_space.shape).astype(np.float32)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        best = max(best, steps / (time.perf_counter() - t0))
+    env.close()
+    return best
+
+
+def batched_rate(n, scale, steps, repeats, seed=0):
+    """Sub-env steps/s of ``gym.make_vec(..., num_envs=n)`` (autoreset), best of ``repeats``."""
+    envs = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    envs.reset(seed=seed)
+    calls = max(20, steps // n)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-scale, scale, (calls,) + envs.action_space.shape).astype(np.float32)
+    best = 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for a in actions:
+            envs.step(a)
+        best = max(best, calls * n / (time.perf_counter() - t0))
+    envs.close()
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=2000, help="steps per timing (single envs)")
+    ap.add_argument("--batched-steps", type=int, default=100_000, help="sub-env steps (N=1024)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--json", default=None, help="also write the rates and ratios here")
+    args = ap.parse_args()
+    import panda_gym  # noqa: F401
+
+    out = {"load_average": os.getloadavg(), "rates": {}, "ratios": {}}
+    rates = out["rates"]
+    for proto, scale in PROTOCOLS.items():
+        rates[f"panda/{proto}"] = single_rate("PandaReach-v3", {}, scale, args.steps, args.repeats)
+        for control in ("velocity", "kinematic"):
+            rates[f"pybullet-{control}/{proto}"] = single_rate(
+                ENV_ID, {"control": control}, scale, args.steps, args.repeats
+            )
+        for n in SIZES:
+            steps = args.steps if n == 1 else max(args.steps, args.batched_steps * n // 1024)
+            rates[f"batched-{n}/{proto}"] = batched_rate(n, scale, steps, args.repeats)
+    ratios = out["ratios"]
+    print(f"steps/s of {ENV_ID} (true features) and PandaReach-v3, load {out['load_average']}")
+    for proto in PROTOCOLS:
+        panda = rates[f"panda/{proto}"]
+        kin, vel = rates[f"pybullet-kinematic/{proto}"], rates[f"pybullet-velocity/{proto}"]
+        print(f"\n{proto} actions (+-{PROTOCOLS[proto]}), resets included")
+        print(f"  {'PandaReach-v3':24s} {panda:10,.0f}")
+        for name, rate in (("PyBullet velocity", vel), ("PyBullet kinematic", kin)):
+            ratios[f"{name}/{proto} vs panda"] = rate / panda
+            print(f"  {name:24s} {rate:10,.0f}   {rate / panda:7.2f}x PandaReach")
+        ratios[f"kinematic vs velocity/{proto}"] = kin / vel
+        print(f"  kinematic / velocity: {kin / vel:.2f}x")
+        for n in SIZES:
+            rate = rates[f"batched-{n}/{proto}"]
+            ratios[f"batched N={n}/{proto} vs panda"] = rate / panda
+            ratios[f"batched N={n}/{proto} vs kinematic"] = rate / kin
+            print(
+                f"  {f'batched N={n}':24s} {rate:10,.0f}   {rate / panda:7.1f}x PandaReach"
+                f"   {rate / kin:6.1f}x kinematic   {rate / vel:6.1f}x velocity"
+            )
+    if args.json:
+        os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
