@@ -32,11 +32,12 @@ def evaluate_pybullet(model, env_id, control, episodes, seed0=EVAL_SEED):
     successes, lengths = [], []
     for k in range(episodes):
         obs, _ = env.reset(seed=seed0 + k)
-        for n in range(1, 10_000):
+        terminated = truncated = False
+        n = 0
+        while not (terminated or truncated):
             action, _ = model.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                break
+            n += 1
         successes.append(info["end_reason"] == "success")
         lengths.append(n)
     env.close()

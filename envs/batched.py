@@ -36,13 +36,13 @@ from vsgym._types import Pose
 from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import scaled_pixels, servo_layout
 from vsgym.envs.servo_env import ServoEnv, constructor_arguments
+from vsgym.envs.task import MAX_FEATURE_ERROR, servo_reward
 from vsgym.geometry import invert, pose_from_rotvec, transform_points
 
 __all__ = [
     "BatchedServoEnv",
     "FreeServoEnv",
     "CONTROL_DT",
-    "servo_reward_terms",
 ]
 
 CONTROL_DT = 8 * (1.0 / 240.0)
@@ -52,40 +52,7 @@ CONTROL_DT = 8 * (1.0 / 240.0)
 _FIXED = {"feature_source": "true", "obs_mode": "features", "target_speed": 0.0}
 _START_ROTATION = np.deg2rad([10.0, 10.0, 30.0])  # ServoTask.sample_start's tilt, tilt, roll
 _START_TRIES = 200  # ServoTask.sample_start's draws
-_PROGRESS_SCALE = 10.0
-_TIME_PENALTY = 0.01
-_SUCCESS_BONUS = 10.0
-_MAX_FEATURE_ERROR = 2.0  # the feature error when no point is visible
 _NOISE_STREAM = 0x6E015E  # entropy added to the seed of the pixel noise's generator
-
-
-def servo_reward_terms(
-    e_prev: np.ndarray,
-    e: np.ndarray,
-    success: np.ndarray,
-    lost: np.ndarray,
-    steps: np.ndarray,
-    horizon: int,
-    failure_penalty: float,
-) -> dict[str, np.ndarray]:
-    """Reward terms of the static-target servo task, on arrays of sub-envs.
-
-    ``progress = 10 (e_prev - e)`` (feature errors before and after the step),
-    ``time = -0.01``, ``success = +10`` on success and ``failure = -(failure_penalty +
-    2 * 10 + 0.01 (horizon - steps))`` on a lost point (what the remaining steps and the
-    largest progress would have cost: quitting never pays); success takes precedence.
-    """
-    e_prev, e = np.asarray(e_prev, float), np.asarray(e, float)
-    success = np.asarray(success, bool)
-    failed = np.asarray(lost, bool) & ~success
-    steps = np.asarray(steps)
-    quit_cost = failure_penalty + _MAX_FEATURE_ERROR * _PROGRESS_SCALE
-    return {
-        "progress": _PROGRESS_SCALE * (e_prev - e),
-        "time": np.full(e.shape, -_TIME_PENALTY),
-        "success": np.where(success, _SUCCESS_BONUS, 0.0),
-        "failure": np.where(failed, -(quit_cost + _TIME_PENALTY * (horizon - steps)), 0.0),
-    }
 
 
 class BatchedServoEnv(gym.vector.VectorEnv):
@@ -111,11 +78,11 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     (0 / 1), the focal scaled to [-1, 1] over the zoom range (0 without zoom). Pixels are
     the exact projection through the true camera, plus Gaussian ``pixel_noise`` (px).
 
-    **Reward** (``servo_reward_terms``; each term in ``info["reward_terms"]``): ``10
-    (e_prev - e)`` (e: the feature error, mean distance of the visible points to the
-    reference in image sizes, 2 if none; ``e_prev`` the previous step's, or the reset's),
-    ``-0.01`` per step, ``+10`` on success, ``-(failure_penalty + 20 + 0.01 (horizon -
-    steps))`` when a point is lost.
+    **Reward** (``vsgym.envs.task.servo_reward``, the PyBullet env's; each term in
+    ``info["reward_terms"]``): ``progress`` 10 (e_prev - e) (e: the feature error, mean
+    distance of the visible points to the reference in image sizes, 2 if none; e_prev:
+    the previous step's, or the reset's), ``time`` -0.01, ``success`` +10, ``failure``
+    -(``failure_penalty`` + 20 + 0.01 x the steps left to the horizon) on a lost point.
 
     **Start**: the goal pose displaced as in ``ServoTask.sample_start`` (translation
     normal with std 0.05 m x ``difficulty``, rotation vector uniform in +-(10, 10, 30) deg
@@ -143,13 +110,13 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     Args:
         num_envs: number of sub-envs.
         autoreset_mode: an ``AutoresetMode`` or its value.
-        max_episode_steps: an extra time limit (``gym.make_vec`` passes the id's).
-        horizon: steps of an episode (truncated there).
+        max_episode_steps: an extra time limit, as ``gym.make``'s (the ids have none).
         **kwargs: the PyBullet env's arguments (``ServoEnv``): camera, zoom, target,
             target_scale, image_size, focal, xi, difficulty, pixel_noise, max_speed,
             max_rotation_speed, success_translation, success_rotation, lens,
-            failure_penalty; ``control`` is accepted and ignored, the calibration errors
-            only consume their draws (no nominal model here); other values of
+            failure_penalty, horizon (default 300); ``control`` and the render settings
+            but ``render_mode`` are accepted and ignored, the calibration errors only
+            consume their draws (no nominal model here); other values of
             feature_source, obs_mode, target_speed or render_mode raise.
 
     Raises:
@@ -165,7 +132,6 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
-        horizon: int = 300,
         **kwargs: Any,
     ) -> None:
         self.num_envs = positive_int("num_envs", num_envs)
@@ -173,7 +139,6 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         mode = autoreset_mode.value if isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
         self.autoreset_mode = AutoresetMode(choice("autoreset_mode", mode, modes))
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self.horizon = positive_int("horizon", horizon)
         self.time_limit = (
             None
             if max_episode_steps is None
@@ -187,6 +152,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             raise ValueError(f"the batched env does not render, got {args['render_mode']!r}")
         choice("control", args["control"], ("velocity", "kinematic"))
         self.sensor, self.task = ServoEnv.parts(**kwargs)
+        self.horizon = self.task.horizon
         self.camera0 = self.sensor.camera()
         self.lens = self.camera0.zoom
         self.dt = CONTROL_DT
@@ -360,8 +326,13 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         t_err, r_err = self._pose_errors(self._T)
         success = (t_err < self.task.success_translation) & (r_err < self.task.success_rotation)
         lost = ~visible.all(axis=1)
-        terms = servo_reward_terms(
-            self._e_prev, e, success, lost, self._steps, self.horizon, self.task.failure_penalty
+        terms = servo_reward(
+            self._e_prev,
+            e,
+            success,
+            lost & ~success,
+            self.horizon - self._steps,
+            self.task.failure_penalty,
         )
         self._e_prev = e
         reward = terms["progress"] + terms["time"] + terms["success"] + terms["failure"]
@@ -499,7 +470,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             d = np.sqrt(np.einsum("...i,...i->...", r, r))
         count = visible.sum(axis=1)
         total = np.where(visible, d, 0.0).sum(axis=1)
-        return np.where(count > 0, total / np.maximum(count, 1), _MAX_FEATURE_ERROR)
+        return np.where(count > 0, total / np.maximum(count, 1), MAX_FEATURE_ERROR)
 
     def _observe(self, uv: np.ndarray, visible: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Observations (k, 5n + 1) float32: ``servo_layout`` packed as the PyBullet env's."""
@@ -615,7 +586,7 @@ class FreeServoEnv(gym.Env):
     ``BatchedServoEnv``'s sub-env seeded s starts (and ``gym.make(id).reset(seed=s)``).
 
     Args:
-        **kwargs: as for ``BatchedServoEnv`` (horizon, the ``ServoEnv`` arguments).
+        **kwargs: as for ``BatchedServoEnv`` (the ``ServoEnv`` arguments).
     """
 
     metadata = {"render_modes": []}

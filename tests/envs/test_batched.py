@@ -9,7 +9,7 @@ from gymnasium.vector import AutoresetMode
 from scipy.spatial.transform import Rotation
 
 import vsgym.envs  # noqa: F401  (registers the ids)
-from vsgym.envs.batched import CONTROL_DT, BatchedServoEnv, FreeServoEnv, servo_reward_terms
+from vsgym.envs.batched import CONTROL_DT, BatchedServoEnv, FreeServoEnv
 from vsgym.envs.layout import scaled_pixels, servo_layout
 from vsgym.envs.servo_env import ServoEnv, env_parts
 from vsgym.envs.task import feature_error
@@ -172,11 +172,15 @@ def test_matches_the_pybullet_env_with_kinematic_control(env_id):
             a[0, :6] += 0.5 * towards_goal(pb.camera_pose[None], pb.T_wc_goal)[0]
             a[0, 6:] = -0.3  # zoom out, the target stays in view (and the focal changes)
             exact = integrate_twist(pb.camera_pose, np.clip(a[0, :6], -1, 1) * MAX_TWIST, 1 / 30)
-            obs, reward, terminated, *_ = env.step(a)
+            obs, reward, terminated, _, info = env.step(a)
             pb_obs, pb_reward, pb_terminated, _, pb_info = pb.step(a[0])
             np.testing.assert_allclose(pb.camera_pose, exact, atol=2e-4)  # one step
             np.testing.assert_allclose(env.camera_poses[0], pb.camera_pose, atol=2e-3)
             np.testing.assert_allclose(obs[0], pb_obs, atol=5e-3)
+            assert reward[0] == pytest.approx(pb_reward, abs=0.02)  # 10 x feature errors
+            terms, pb_terms = info["reward_terms"], pb_info["reward_terms"]
+            mine = {k: v[0] for k, v in terms.items() if not k.startswith("_")}
+            assert mine == pytest.approx(pb_terms, abs=0.02)
             assert env.focal[0] == pytest.approx(pb_info["focal"])
             assert terminated[0] == pb_terminated
             if terminated[0]:
@@ -199,22 +203,6 @@ def test_spaces_and_layout_are_the_pybullet_envs():
         single.close()
     with pytest.raises(gym.error.Error):  # the moving target has no batched version
         make_vec("vsgym/PinholeTrackServo-v0", 2)
-
-
-def test_reward_terms_follow_their_spec():
-    terms = servo_reward_terms(
-        e_prev=np.array([0.3, 0.3, 0.3, 0.3]),
-        e=np.array([0.1, 0.2, 0.5, 0.0]),
-        success=np.array([False, True, False, True]),
-        lost=np.array([False, False, True, True]),
-        steps=np.array([5, 6, 7, 8]),
-        horizon=100,
-        failure_penalty=10.0,
-    )
-    np.testing.assert_allclose(terms["progress"], [2.0, 1.0, -2.0, 3.0])
-    np.testing.assert_allclose(terms["time"], -0.01)
-    np.testing.assert_allclose(terms["success"], [0, 10, 0, 10])
-    np.testing.assert_allclose(terms["failure"], [0, 0, -(10 + 20 + 0.93), 0])
 
 
 def test_info_holds_the_reward_terms_and_end_reasons():
