@@ -75,6 +75,7 @@ bench: .venv-bench/.ok
 	.venv-bench/bin/python benchmarks/bench_freecam.py
 	.venv-bench/bin/python benchmarks/bench_convergence.py
 	.venv-bench/bin/python benchmarks/bench_envs.py
+	.venv-bench/bin/python benchmarks/bench_batched.py --json runs/bench/batched.json
 	.venv-bench/bin/python benchmarks/bench_zoom_detection.py
 	.venv-bench/bin/python benchmarks/bench_parallel.py
 

@@ -26,8 +26,8 @@ import vsgym.envs  # noqa: F401
 EVAL_SEED = 10_000  # vsgym.training.train.EVAL_SEED
 
 
-def evaluate_pybullet(model, env_id, control, episodes, seed0=EVAL_SEED):
-    """Success rate and mean episode length of ``model`` on the PyBullet env."""
+def evaluate_pybullet(policy, env_id, control, episodes, seed0=EVAL_SEED):
+    """Success rate and mean episode length of ``policy(obs)`` on the PyBullet env."""
     env = gym.make(env_id, control=control)
     successes, lengths = [], []
     for k in range(episodes):
@@ -35,8 +35,7 @@ def evaluate_pybullet(model, env_id, control, episodes, seed0=EVAL_SEED):
         terminated = truncated = False
         n = 0
         while not (terminated or truncated):
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
+            obs, _, terminated, truncated, info = env.step(policy(obs))
             n += 1
         successes.append(info["end_reason"] == "success")
         lengths.append(n)
@@ -44,7 +43,7 @@ def evaluate_pybullet(model, env_id, control, episodes, seed0=EVAL_SEED):
     return float(np.mean(successes)), float(np.mean(lengths)), successes
 
 
-def evaluate_batched(model, env_id, episodes, seed0=EVAL_SEED):
+def evaluate_batched(policy, env_id, episodes, seed0=EVAL_SEED):
     """The same held-out seeds on the batched env, one sub-env per seed, in one batch."""
     envs = gym.make_vec(
         env_id, num_envs=episodes, vectorization_mode="vector_entry_point",
@@ -55,8 +54,7 @@ def evaluate_batched(model, env_id, episodes, seed0=EVAL_SEED):
     success = np.zeros(episodes, bool)
     lengths = np.zeros(episodes, int)
     while not done.all():
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = envs.raw_step(action)
+        obs, _, terminated, truncated, info = envs.raw_step(policy(obs))
         ended = (terminated | truncated) & ~done
         success[ended] = info["is_success"][ended]
         lengths[~done] += 1
@@ -79,6 +77,8 @@ def main():
     ap.add_argument("--gamma", type=float, default=0.99)
     ap.add_argument("--ent-coef", type=float, default=0.0)
     ap.add_argument("--log-std-init", type=float, default=-1.0)
+    ap.add_argument("--net", type=int, nargs="+", default=[64, 64], help="hidden layers")
+    ap.add_argument("--normalize", action="store_true", help="VecNormalize (obs, reward)")
     ap.add_argument("--save", default=None, help="save the model here (zip)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -86,7 +86,7 @@ def main():
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import VecMonitor
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from vsgym.envs.sb3_vec import make_batched_vec_env
 
@@ -114,6 +114,8 @@ def main():
             return elapsed < self.seconds
 
     venv = VecMonitor(make_batched_vec_env(args.env, args.n_envs, seed=args.seed))
+    if args.normalize:
+        venv = VecNormalize(venv, gamma=args.gamma)
     model = PPO(
         "MlpPolicy",
         venv,
@@ -123,7 +125,7 @@ def main():
         learning_rate=args.lr,
         gamma=args.gamma,
         ent_coef=args.ent_coef,
-        policy_kwargs={"net_arch": [64, 64], "log_std_init": args.log_std_init},
+        policy_kwargs={"net_arch": list(args.net), "log_std_init": args.log_std_init},
         seed=args.seed,
         device="cpu",
         verbose=0,
@@ -133,18 +135,27 @@ def main():
     train_s = time.perf_counter() - t0
     if args.save:
         model.save(args.save)
+        if args.normalize:
+            venv.save(os.path.splitext(args.save)[0] + "-vecnormalize.pkl")
+
+    def policy(obs):
+        """The deterministic policy on raw observations (normalized as in training)."""
+        if args.normalize:
+            obs = venv.normalize_obs(obs)
+        return model.predict(obs, deterministic=True)[0]
+
     out = {"env": args.env, "args": vars(args), "train_seconds": train_s}
     out["timesteps"] = int(model.num_timesteps)
     print(f"PPO on batched {args.env}: {model.num_timesteps} steps in {train_s:.1f} s")
     t0 = time.perf_counter()
-    out["batched"] = evaluate_batched(model, args.env, args.episodes)
+    out["batched"] = evaluate_batched(policy, args.env, args.episodes)
     print(
         f"  batched:   success {100 * out['batched'][0]:5.1f} %, "
         f"length {out['batched'][1]:.1f} ({time.perf_counter() - t0:.1f} s)"
     )
     for control in ("kinematic", "velocity"):
         t0 = time.perf_counter()
-        out[control] = evaluate_pybullet(model, args.env, control, args.episodes)
+        out[control] = evaluate_pybullet(policy, args.env, control, args.episodes)
         print(
             f"  {control:9s}: success {100 * out[control][0]:5.1f} %, "
             f"length {out[control][1]:.1f} ({time.perf_counter() - t0:.1f} s)"
