@@ -1,9 +1,10 @@
 """Transfer check: PPO trained on the batched numpy env, evaluated on the PyBullet env.
 
     python benchmarks/transfer_batched.py [--env vsgym/PinholeServo-v0] [--minutes 2]
-        [--n-envs 256] [--episodes 100] [--json runs/transfer.json]
+        [--n-envs 64] [--episodes 100] [--seed 0] [--json runs/transfer.json]
 
-PPO (SB3, CPU) learns on ``--n-envs`` batched sub-envs (``vsgym.envs.sb3_vec``) until
+PPO (SB3, CPU; MLP 128x128, ``VecNormalize``, 64 sub-envs x 128 steps per update, batch
+1024, 5 epochs) learns on ``--n-envs`` batched sub-envs (``vsgym.envs.sb3_vec``) until
 ``--timesteps`` or ``--minutes`` of wall time; the deterministic policy is then run on
 the same ``--episodes`` held-out seeds (``EVAL_SEED`` + k, never a training seed) of
 the batched env and of the PyBullet env with kinematic and with velocity control, and
@@ -65,20 +66,25 @@ def evaluate_batched(policy, env_id, episodes, seed0=EVAL_SEED):
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--env", default="vsgym/PinholeServo-v0")
-    ap.add_argument("--n-envs", type=int, default=256)
+    ap.add_argument("--n-envs", type=int, default=64)
     ap.add_argument("--minutes", type=float, default=2.0, help="wall-time budget of training")
     ap.add_argument("--timesteps", type=int, default=5_000_000)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--n-steps", type=int, default=32)
-    ap.add_argument("--batch-size", type=int, default=2048)
+    ap.add_argument("--n-steps", type=int, default=128)
+    ap.add_argument("--batch-size", type=int, default=1024)
     ap.add_argument("--n-epochs", type=int, default=5)
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--gamma", type=float, default=0.99)
     ap.add_argument("--ent-coef", type=float, default=0.0)
     ap.add_argument("--log-std-init", type=float, default=-1.0)
-    ap.add_argument("--net", type=int, nargs="+", default=[64, 64], help="hidden layers")
-    ap.add_argument("--normalize", action="store_true", help="VecNormalize (obs, reward)")
+    ap.add_argument("--net", type=int, nargs="+", default=[128, 128], help="hidden layers")
+    ap.add_argument(
+        "--normalize",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="VecNormalize (observations and rewards; the policy sees normalized ones)",
+    )
     ap.add_argument("--save", default=None, help="save the model here (zip)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()

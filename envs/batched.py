@@ -10,9 +10,9 @@ id (``vsgym/PinholeServo-v0``, ``ZoomServo-v0``, ``FisheyeServo-v0``), registere
 Each sub-env has the configuration of ``gym.make(id, **kwargs)`` (its ``SensorConfig``
 and ``ServoTask`` come from ``servo_env.env_parts``: camera model, target, goal, start
 sampler, success tolerances), the same observation and action layout and the same
-reward; the arm and PyBullet are replaced by the exact SE(3) motion of the camera
-(``vsgym.geometry.se3_exp``, the free-camera simulator's kernel), so a policy trained
-here runs unchanged on the PyBullet env. ``FreeServoEnv`` is its single-env view (a
+reward; the arm and PyBullet are replaced by the exact SE(3) motion of the camera (the
+exponential of ``vsgym.geometry.se3_exp``, as in the free-camera simulator), so a policy
+trained here runs unchanged on the PyBullet env. ``FreeServoEnv`` is its single-env view (a
 ``gymnasium.Env``, N = 1); ``vsgym.envs.sb3_vec.BatchedVecEnv`` the stable-baselines3
 adapter.
 
