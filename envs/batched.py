@@ -37,7 +37,7 @@ from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import scaled_pixels, servo_layout
 from vsgym.envs.servo_env import ServoEnv, constructor_arguments
 from vsgym.envs.task import MAX_FEATURE_ERROR, servo_reward
-from vsgym.geometry import invert, pose_from_rotvec, transform_points
+from vsgym.geometry import invert, make_pose, transform_points
 
 __all__ = [
     "BatchedServoEnv",
@@ -377,8 +377,12 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         out = np.empty((len(rngs), 4, 4))
         tries = np.zeros(len(rngs), dtype=int)
         pending = np.arange(len(rngs))
+        R_goal, p_goal = self.goal[:3, :3], self.goal[:3, 3]
+        rounds = 0
         while len(pending):
-            chunk = int(np.clip(np.ceil(1.0 / self._draws.rate), 1, 64))
+            # about one acceptance per chunk, then larger chunks for the few left
+            chunk = int(np.clip(np.ceil((1 + rounds) / self._draws.rate), 1, 64))
+            rounds += 1
             U = np.empty((len(pending), chunk, 3))
             Z = np.empty((len(pending), chunk, 3))
             states = []
@@ -391,16 +395,21 @@ class BatchedServoEnv(gym.vector.VectorEnv):
                     normal(out=z)
             # Generator.uniform(-1, 1) and .normal(0, sigma), from the same draws
             rv = (-1.0 + 2.0 * U) * _START_ROTATION * d
-            T = self.goal @ pose_from_rotvec(rv, 0.0 + sigma * Z)  # (P, chunk, 4, 4)
-            X = self._points_in_camera(T.reshape(-1, 4, 4))
-            ok = self.camera0.visible(X).all(axis=1).reshape(len(pending), chunk)
+            t = (0.0 + sigma * Z).reshape(-1, 3)
+            R = R_goal @ Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix()  # goal @ pose
+            p = p_goal + t @ R_goal.T
+            X = (self._X_w[None] - p[:, None]) @ R
+            m, valid = self.camera0.project_normalized(X)
+            uv = self._pixels(m, np.full(len(X), self.camera0.f))
+            ok = (valid & self.camera0.in_image(uv)).all(axis=1).reshape(len(pending), chunk)
             first = ok.argmax(axis=1)
             found = ok.any(axis=1) & (tries[pending] + first < _START_TRIES)
             n_drawn = np.where(found, first + 1, chunk)
             self._draws += (int(found.sum()), int(n_drawn.sum()))
+            R, p = R.reshape(len(pending), chunk, 3, 3), p.reshape(len(pending), chunk, 3)
             for row in np.flatnonzero(found):
                 k = pending[row]
-                out[k] = T[row, first[row]]
+                out[k] = make_pose(R[row, first[row]], p[row, first[row]])
                 if first[row] < chunk - 1:  # rewind to just after the accepted candidate
                     g = rngs[k]
                     g.bit_generator.state = states[row]
@@ -456,12 +465,20 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         """Pixels (k, n, 2) through the true camera at focal ``f`` (k,), and visibility."""
         cam = self.camera0
         m, valid = cam.project_normalized(self._points_in_camera(T))
-        x, y, fk = m[..., 0], m[..., 1], f[:, None]
-        uv = np.stack([fk * (x + cam.skew * y) + cam.u0, cam.aspect * fk * y + cam.v0], -1)
+        uv = self._pixels(m, f)
         visible = valid & cam.in_image(uv)
         if self.pixel_noise > 0:
             uv = uv + self._noise_rng.normal(0.0, self.pixel_noise, uv.shape)
         return uv, visible
+
+    def _pixels(self, m: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Pixels (k, n, 2) of normalized points through the camera at focal ``f`` (k,).
+
+        ``Camera.to_pixels`` with one focal per sub-env (the same operations).
+        """
+        cam = self.camera0
+        x, y, fk = m[..., 0], m[..., 1], f[:, None]
+        return np.stack([fk * (x + cam.skew * y) + cam.u0, cam.aspect * fk * y + cam.v0], -1)
 
     def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
         """``task.feature_error`` per sub-env: mean over visible points, 2 if none."""
