@@ -82,7 +82,13 @@ class BatchedVecEnv(VecEnv):
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
-        """Reset every sub-env (with the seeds of ``seed()``, if any)."""
+        """Reset every sub-env (with the seeds of ``seed()``, if any).
+
+        Raises:
+            ValueError: reset options were set (``set_options``): the batched env has none.
+        """
+        if any(self._options):
+            raise ValueError(f"the batched env takes no reset options, got {self._options[0]}")
         obs, _ = self.env.reset(seed=list(self._seeds))
         self._reset_seeds()
         self._reset_options()

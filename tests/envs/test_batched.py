@@ -190,6 +190,21 @@ def test_matches_the_pybullet_env_with_kinematic_control(env_id):
         pb.close()
 
 
+def test_starts_match_the_pybullet_env_with_calibration_errors_and_after_resets():
+    kwargs = {"focal_error": 0.2, "depth_error": 0.1, "difficulty": 1.5}
+    env = make_vec("vsgym/FisheyeServo-v0", 1, **kwargs)
+    pb = ServoEnv(control="kinematic", camera="fisheye", **kwargs)
+    try:
+        env.reset(seed=21)
+        pb.reset(seed=21)
+        for _ in range(3):  # the next episodes of the same streams
+            np.testing.assert_allclose(env.camera_poses[0], pb.camera_pose, atol=1e-6)
+            env.reset_subenvs(np.ones(1, dtype=bool))
+            pb.reset()
+    finally:
+        pb.close()
+
+
 def test_spaces_and_layout_are_the_pybullet_envs():
     for env_id in BATCHED_IDS:
         env = make_vec(env_id, 3)
@@ -369,6 +384,9 @@ def test_sb3_adapter_reports_ended_episodes():
         obs, reward, done, infos = venv.step(a)
     assert infos[0]["TimeLimit.truncated"] is True  # the horizon
     assert venv.get_attr("horizon") == [5, 5, 5]
+    venv.set_options({"errors": {"focal": 0.1}})
+    with pytest.raises(ValueError, match="no reset options"):
+        venv.reset()
 
 
 def test_sb3_adapter_trains_a_tiny_ppo():
