@@ -7,6 +7,9 @@ id (``vsgym/PinholeServo-v0``, ``ZoomServo-v0``, ``FisheyeServo-v0``), registere
     envs = gym.make_vec("vsgym/PinholeServo-v0", num_envs=1024,
                         vectorization_mode="vector_entry_point")
 
+(``gym.make_vec`` picks it by default for these ids; ``vectorization_mode="sync"`` or
+``"async"`` gives PyBullet sub-envs, as for every other id.)
+
 Each sub-env has the configuration of ``gym.make(id, **kwargs)`` (its ``SensorConfig``
 and ``ServoTask`` come from ``servo_env.env_parts``: camera model, target, goal, start
 sampler, success tolerances), the same observation and action layout and the same
@@ -52,6 +55,7 @@ CONTROL_DT = 8 * (1.0 / 240.0)
 _FIXED = {"feature_source": "true", "obs_mode": "features", "target_speed": 0.0}
 _START_ROTATION = np.deg2rad([10.0, 10.0, 30.0])  # ServoTask.sample_start's tilt, tilt, roll
 _START_TRIES = 200  # ServoTask.sample_start's draws
+_SYNC = "sync"  # gym.make_vec's mode for PyBullet sub-envs
 _NOISE_STREAM = 0x6E015E  # entropy added to the seed of the pixel noise's generator
 
 
@@ -147,9 +151,15 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         args = constructor_arguments(ServoEnv, (), kwargs)  # TypeError names a wrong one
         for name, allowed in _FIXED.items():
             if args[name] != allowed:
-                raise ValueError(f"the batched env needs {name}={allowed!r}, got {args[name]!r}")
+                raise ValueError(
+                    f"the batched env needs {name}={allowed!r}, got {args[name]!r} "
+                    f"(PyBullet sub-envs: gym.make_vec(..., vectorization_mode={_SYNC!r}))"
+                )
         if args["render_mode"] is not None:
-            raise ValueError(f"the batched env does not render, got {args['render_mode']!r}")
+            raise ValueError(
+                f"the batched env does not render, got render_mode={args['render_mode']!r} "
+                f"(PyBullet sub-envs: gym.make_vec(..., vectorization_mode={_SYNC!r}))"
+            )
         choice("control", args["control"], ("velocity", "kinematic"))
         self.sensor, self.task = ServoEnv.parts(**kwargs)
         self.horizon = self.task.horizon

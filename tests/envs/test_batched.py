@@ -218,6 +218,10 @@ def test_spaces_and_layout_are_the_pybullet_envs():
         single.close()
     with pytest.raises(gym.error.Error):  # the moving target has no batched version
         make_vec("vsgym/PinholeTrackServo-v0", 2)
+    assert isinstance(gym.make_vec("vsgym/PinholeServo-v0", 2), BatchedServoEnv)  # default
+    sync = gym.make_vec("vsgym/PinholeServo-v0", 2, vectorization_mode="sync", control="kinematic")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)  # PyBullet sub-envs on request
+    sync.close()
 
 
 def test_info_holds_the_reward_terms_and_end_reasons():
@@ -341,8 +345,8 @@ def test_bad_actions_and_arguments_raise():
         env.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="unknown reset option 'errors'"):
         env.reset(options={"errors": {}})
-    with pytest.raises(ValueError, match="feature_source"):
-        make_vec("vsgym/PinholeServo-v0", 2, feature_source="detected")
+    with pytest.raises(ValueError, match="feature_source='true'.*vectorization_mode='sync'"):
+        gym.make_vec("vsgym/PinholeServo-v0", 2, feature_source="detected")  # the default
     with pytest.raises(ValueError, match="obs_mode"):
         BatchedServoEnv(2, obs_mode="image")
     with pytest.raises(TypeError, match="colour"):
