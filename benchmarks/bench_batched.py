@@ -1,6 +1,7 @@
 """Env steps per second, as ratios measured in one run: the batched numpy env at N = 1, 64
 and 1024 sub-envs, the PyBullet env (velocity and kinematic control) and panda-gym's
-PandaReach-v3, each with small actions and with uniform random actions (resets included).
+PandaReach-v3, each with small actions and with uniform random actions (resets included);
+the batched env also at N = 1024 with ``start_draws="fast"``.
 
     python benchmarks/bench_batched.py [--steps 2000] [--repeats 3] [--json runs/bench.json]
 
@@ -44,9 +45,9 @@ def single_rate(env_id, kwargs, scale, steps, repeats, seed=0):
     return best
 
 
-def batched_rate(n, scale, steps, repeats, seed=0):
+def batched_rate(n, scale, steps, repeats, seed=0, **kwargs):
     """Sub-env steps/s of ``gym.make_vec(..., num_envs=n)`` (autoreset), best of ``repeats``."""
-    envs = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    envs = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
     envs.reset(seed=seed)
     calls = max(20, steps // n)
     rng = np.random.default_rng(seed)
@@ -81,24 +82,28 @@ def main():
         for n in SIZES:
             steps = args.steps if n == 1 else max(args.steps, args.batched_steps * n // 1024)
             rates[f"batched-{n}/{proto}"] = batched_rate(n, scale, steps, args.repeats)
+        rates[f"batched-1024-fast/{proto}"] = batched_rate(
+            1024, scale, args.batched_steps, args.repeats, start_draws="fast"
+        )
     ratios = out["ratios"]
     print(f"steps/s of {ENV_ID} (true features) and PandaReach-v3, load {out['load_average']}")
     for proto in PROTOCOLS:
         panda = rates[f"panda/{proto}"]
         kin, vel = rates[f"pybullet-kinematic/{proto}"], rates[f"pybullet-velocity/{proto}"]
         print(f"\n{proto} actions (+-{PROTOCOLS[proto]}), resets included")
-        print(f"  {'PandaReach-v3':24s} {panda:10,.0f}")
+        print(f"  {'PandaReach-v3':28s} {panda:10,.0f}")
         for name, rate in (("PyBullet velocity", vel), ("PyBullet kinematic", kin)):
             ratios[f"{name}/{proto} vs panda"] = rate / panda
-            print(f"  {name:24s} {rate:10,.0f}   {rate / panda:7.2f}x PandaReach")
+            print(f"  {name:28s} {rate:10,.0f}   {rate / panda:7.2f}x PandaReach")
         ratios[f"kinematic vs velocity/{proto}"] = kin / vel
         print(f"  kinematic / velocity: {kin / vel:.2f}x")
-        for n in SIZES:
+        for n in (*SIZES, "1024-fast"):
             rate = rates[f"batched-{n}/{proto}"]
-            ratios[f"batched N={n}/{proto} vs panda"] = rate / panda
-            ratios[f"batched N={n}/{proto} vs kinematic"] = rate / kin
+            name = "batched N=1024, fast starts" if n == "1024-fast" else f"batched N={n}"
+            ratios[f"{name}/{proto} vs panda"] = rate / panda
+            ratios[f"{name}/{proto} vs kinematic"] = rate / kin
             print(
-                f"  {f'batched N={n}':24s} {rate:10,.0f}   {rate / panda:7.1f}x PandaReach"
+                f"  {name:28s} {rate:10,.0f}   {rate / panda:7.1f}x PandaReach"
                 f"   {rate / kin:6.1f}x kinematic   {rate / vel:6.1f}x velocity"
             )
     if args.json:

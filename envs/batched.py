@@ -95,8 +95,10 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     in the order of the PyBullet env (the error model's draws, then the start draws): a
     sub-env seeded s starts where ``gym.make(id).reset(seed=s)`` starts, and goes on with
     the episodes of that env reset again and again, except where the PyBullet env
-    rejects a draw that its arm cannot reach (rare; this env has no IK check). The pixel
-    noise comes from one generator of the whole batch (derived from the first seed).
+    rejects a draw that its arm cannot reach (rare; this env has no IK check). With
+    ``start_draws="fast"`` a sub-env draws its candidates in blocks from its generator:
+    the same distribution, other starts than the PyBullet env's. The pixel noise comes
+    from one generator of the whole batch (derived from the first seed).
 
     **Episode end**: terminated on success (camera within ``success_translation`` m and
     ``success_rotation`` deg of the goal) or on a lost point; truncated at ``horizon``
@@ -115,6 +117,9 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         num_envs: number of sub-envs.
         autoreset_mode: an ``AutoresetMode`` or its value.
         max_episode_steps: an extra time limit, as ``gym.make``'s (the ids have none).
+        start_draws: "exact" (the PyBullet env's streams, see **Start**) or "fast" (each
+            resetting sub-env draws its candidates in blocks: the same distribution, other
+            draws, fewer Python calls; what makes resets cheap when episodes are short).
         **kwargs: the PyBullet env's arguments (``ServoEnv``): camera, zoom, target,
             target_scale, image_size, focal, xi, difficulty, pixel_noise, max_speed,
             max_rotation_speed, success_translation, success_rotation, lens,
@@ -136,9 +141,11 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
+        start_draws: str = "exact",
         **kwargs: Any,
     ) -> None:
         self.num_envs = positive_int("num_envs", num_envs)
+        self.start_draws = choice("start_draws", start_draws, ("exact", "fast"))
         modes = tuple(m.value for m in AutoresetMode)
         mode = autoreset_mode.value if isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
         self.autoreset_mode = AutoresetMode(choice("autoreset_mode", mode, modes))
@@ -199,6 +206,12 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         self._obs = np.zeros((n, self.layout.size), dtype=np.float32)
         self._started = False
         self._draws = _Acceptance()  # of the start draws: sizes their chunks
+        # "fast" draws: blocks of about two acceptances, from a fixed calibration draw
+        calibration = np.random.default_rng(0)
+        ok = self._check_starts(
+            calibration.random((512, 3)), calibration.standard_normal((512, 3))
+        )[0]
+        self._fast_chunk = int(np.clip(np.ceil(2.0 / max(ok.mean(), 1e-3)), 1, 64))
         # ErrorRanges.sample draws focal, pp (2), xi (fisheye) and one depth per point, each
         # one uniform double: as many as Generator.random(k) (a test checks the streams)
         self._error_draws = 3 + hasattr(self.camera0, "xi") + self.n_points
@@ -378,40 +391,40 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     def _sample_starts(self, rngs: list[np.random.Generator]) -> Pose:
         """Start poses T_wc (k, 4, 4): ``ServoTask.sample_start``'s draws, checks batched.
 
-        Each generator draws a chunk of candidates in the single env's order (rotation
-        vector, then translation, per candidate), every chunk of every sub-env is checked
-        at once, and a generator whose first visible candidate is not its chunk's last is
-        rewound to just after it (the stream of ``sample_start``, which stops there).
+        "exact" draws: each generator draws a chunk of candidates in the single env's order
+        (rotation vector, then translation, per candidate), every chunk of every sub-env
+        is checked at once, and a generator whose first visible candidate is not its
+        chunk's last is rewound to just after it (the stream of ``sample_start``, which
+        stops there). "fast" draws: each generator draws a block of candidates in two
+        calls (the same distribution, another stream), nothing is rewound.
         """
-        d, sigma = self.task.difficulty, 0.05 * self.task.difficulty
+        exact = self.start_draws == "exact"
         out = np.empty((len(rngs), 4, 4))
         tries = np.zeros(len(rngs), dtype=int)
         pending = np.arange(len(rngs))
-        R_goal, p_goal = self.goal[:3, :3], self.goal[:3, 3]
         rounds = 0
         while len(pending):
-            # about one acceptance per chunk, then larger chunks for the few left
-            chunk = int(np.clip(np.ceil((1 + rounds) / self._draws.rate), 1, 64))
+            if exact:  # about one acceptance per chunk, then larger chunks for the few left
+                chunk = int(np.clip(np.ceil((1 + rounds) / self._draws.rate), 1, 64))
+            else:  # fixed by the configuration: a sub-env's stream is its own
+                chunk = self._fast_chunk
             rounds += 1
             U = np.empty((len(pending), chunk, 3))
             Z = np.empty((len(pending), chunk, 3))
             states = []
             for row, k in enumerate(pending):
                 g = rngs[k]
+                if not exact:
+                    g.random(out=U[row])
+                    g.standard_normal(out=Z[row])
+                    continue
                 states.append(g.bit_generator.state)
                 uniform, normal = g.random, g.standard_normal
                 for u, z in zip(U[row], Z[row]):
                     uniform(out=u)
                     normal(out=z)
-            # Generator.uniform(-1, 1) and .normal(0, sigma), from the same draws
-            rv = (-1.0 + 2.0 * U) * _START_ROTATION * d
-            t = (0.0 + sigma * Z).reshape(-1, 3)
-            R = R_goal @ Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix()  # goal @ pose
-            p = p_goal + t @ R_goal.T
-            X = (self._X_w[None] - p[:, None]) @ R
-            m, valid = self.camera0.project_normalized(X)
-            uv = self._pixels(m, np.full(len(X), self.camera0.f))
-            ok = (valid & self.camera0.in_image(uv)).all(axis=1).reshape(len(pending), chunk)
+            ok, R, p = self._check_starts(U.reshape(-1, 3), Z.reshape(-1, 3))
+            ok = ok.reshape(len(pending), chunk)
             first = ok.argmax(axis=1)
             found = ok.any(axis=1) & (tries[pending] + first < _START_TRIES)
             n_drawn = np.where(found, first + 1, chunk)
@@ -420,7 +433,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             for row in np.flatnonzero(found):
                 k = pending[row]
                 out[k] = make_pose(R[row, first[row]], p[row, first[row]])
-                if first[row] < chunk - 1:  # rewind to just after the accepted candidate
+                if exact and first[row] < chunk - 1:  # rewind to just after the accepted one
                     g = rngs[k]
                     g.bit_generator.state = states[row]
                     for _ in range(first[row] + 1):
@@ -434,6 +447,24 @@ class BatchedServoEnv(gym.vector.VectorEnv):
                     f"({len(pending)} sub-envs; lower difficulty)"
                 )
         return out
+
+    def _check_starts(self, U: np.ndarray, Z: np.ndarray):
+        """Which candidate starts (M,) see every point, and their rotations and positions.
+
+        ``U`` (M, 3) uniform in [0, 1) and ``Z`` (M, 3) standard normal draws make the
+        rotation vector ``uniform(-1, 1) * (10, 10, 30) deg * difficulty`` and the
+        translation ``normal(0, 0.05 * difficulty)`` of ``ServoTask.sample_start`` (the
+        same operations as ``Generator.uniform`` and ``.normal``), applied to the goal.
+        """
+        d, R_goal = self.task.difficulty, self.goal[:3, :3]
+        rv = (-1.0 + 2.0 * U) * _START_ROTATION * d
+        t = 0.0 + (0.05 * d) * Z
+        R = R_goal @ Rotation.from_rotvec(rv).as_matrix()  # goal @ pose_from_rotvec(rv, t)
+        p = self.goal[:3, 3] + t @ R_goal.T
+        X = (self._X_w[None] - p[:, None]) @ R
+        m, valid = self.camera0.project_normalized(X)
+        uv = self._pixels(m, np.full(len(X), self.camera0.f))
+        return (valid & self.camera0.in_image(uv)).all(axis=1), R, p
 
     def _move(self, xi: np.ndarray) -> None:
         """T_wc <- T_wc exp(xi) for body-frame twists times dt, xi (num_envs, 6).

@@ -306,6 +306,34 @@ def test_seeding_per_sub_env():
     assert not np.array_equal(nxt[2], obs[2])
 
 
+def test_fast_start_draws_have_the_same_distribution_and_streams_of_their_own():
+    exact = make_vec("vsgym/PinholeServo-v0", 1000)
+    fast = make_vec("vsgym/PinholeServo-v0", 1000, start_draws="fast")
+    exact.reset(seed=0)
+    fast.reset(seed=0)
+    offsets = []
+    for env in (exact, fast):
+        D = invert(env.camera_poses) @ env.goal  # the goal in each start's camera frame
+        assert env.reset()[1]["visible_count"].min() == env.n_points
+        offsets.append(
+            (
+                D[:, :3, 3].std(axis=0),
+                np.abs(Rotation.from_matrix(D[:, :3, :3]).as_rotvec()).max(axis=0),
+            )
+        )
+    np.testing.assert_allclose(offsets[0][0], offsets[1][0], rtol=0.15)  # translation std
+    np.testing.assert_allclose(offsets[0][1], offsets[1][1], rtol=0.15)  # rotation bounds
+    assert not np.allclose(exact.camera_poses[:5], fast.camera_poses[:5])  # other draws
+    one = make_vec("vsgym/PinholeServo-v0", 1, start_draws="fast")
+    for i in (0, 7):  # a sub-env's episodes depend on its own seed only
+        one.reset(seed=i)
+        fast.reset(seed=0)
+        for _ in range(3):
+            np.testing.assert_array_equal(one.camera_poses[0], fast.camera_poses[i])
+            one.reset()
+            fast.reset()
+
+
 def test_pixel_noise_is_seeded():
     env = make_vec("vsgym/PinholeServo-v0", 2, pixel_noise=0.5)
     quiet = make_vec("vsgym/PinholeServo-v0", 2)
