@@ -85,6 +85,7 @@ def main():
         default=True,
         help="VecNormalize (observations and rewards; the policy sees normalized ones)",
     )
+    ap.add_argument("--start-draws", default="exact", choices=("exact", "fast"))
     ap.add_argument("--save", default=None, help="save the model here (zip)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -119,7 +120,9 @@ def main():
                 )
             return elapsed < self.seconds
 
-    venv = VecMonitor(make_batched_vec_env(args.env, args.n_envs, seed=args.seed))
+    venv = VecMonitor(
+        make_batched_vec_env(args.env, args.n_envs, seed=args.seed, start_draws=args.start_draws)
+    )
     if args.normalize:
         venv = VecNormalize(venv, gamma=args.gamma)
     model = PPO(
