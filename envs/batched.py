@@ -53,7 +53,6 @@ CONTROL_DT = 8 * (1.0 / 240.0)
 
 # the PyBullet env's arguments that only make sense with PyBullet: allowed at one value
 _FIXED = {"feature_source": "true", "obs_mode": "features", "target_speed": 0.0}
-_START_ROTATION = np.deg2rad([10.0, 10.0, 30.0])  # ServoTask.sample_start's tilt, tilt, roll
 _START_TRIES = 200  # ServoTask.sample_start's draws
 _SYNC = "sync"  # gym.make_vec's mode for PyBullet sub-envs
 _NOISE_STREAM = 0x6E015E  # entropy added to the seed of the pixel noise's generator
@@ -83,14 +82,16 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     the exact projection through the true camera, plus Gaussian ``pixel_noise`` (px).
 
     **Reward** (``vsgym.envs.task.servo_reward``, the PyBullet env's; each term in
-    ``info["reward_terms"]``): ``progress`` 10 (e_prev - e) (e: the feature error, mean
-    distance of the visible points to the reference in image sizes, 2 if none; e_prev:
-    the previous step's, or the reset's), ``time`` -0.01, ``success`` +10, ``failure``
-    -(``failure_penalty`` + 20 + 0.01 x the steps left to the horizon) on a lost point.
+    ``info["reward_terms"]``): ``progress``, the change of the potential -3 log(e +
+    1e-3) over the step (e: the feature error, mean distance of the visible points to the
+    reference in image sizes, 2 if none; measured after the reset and after each step);
+    ``time`` -0.01; ``success`` +10; ``failure`` -(``failure_penalty`` + 22.8 + 0.01 x
+    the steps left to the horizon) on a lost point.
 
     **Start**: the goal pose displaced as in ``ServoTask.sample_start`` (translation
-    normal with std 0.05 m x ``difficulty``, rotation vector uniform in +-(10, 10, 30) deg
-    x ``difficulty``), redrawn until every point is visible; the focal at ``focal``.
+    normal with std 0.05 m x ``difficulty``, rotation vector uniform in
+    +-``start_rotation`` x ``difficulty``, default (10, 10, 30) deg), redrawn until every
+    point is visible; the focal at ``focal``.
     Sub-env i draws from its own generator, seeded ``seed + i`` by ``reset(seed=seed)``,
     in the order of the PyBullet env (the error model's draws, then the start draws): a
     sub-env seeded s starts where ``gym.make(id).reset(seed=s)`` starts, and goes on with
@@ -123,10 +124,10 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         **kwargs: the PyBullet env's arguments (``ServoEnv``): camera, zoom, target,
             target_scale, image_size, focal, xi, difficulty, pixel_noise, max_speed,
             max_rotation_speed, success_translation, success_rotation, lens,
-            failure_penalty, horizon (default 300); ``control`` and the render settings
-            but ``render_mode`` are accepted and ignored, the calibration errors only
-            consume their draws (no nominal model here); other values of
-            feature_source, obs_mode, target_speed or render_mode raise.
+            failure_penalty, horizon (default 300), start_rotation; ``control`` and
+            the render settings but ``render_mode`` are accepted and ignored, the
+            calibration errors only consume their draws (no nominal model here); other
+            values of feature_source, obs_mode, target_speed or render_mode raise.
 
     Raises:
         TypeError: an argument ``ServoEnv`` does not take.
@@ -452,12 +453,12 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         """Which candidate starts (M,) see every point, and their rotations and positions.
 
         ``U`` (M, 3) uniform in [0, 1) and ``Z`` (M, 3) standard normal draws make the
-        rotation vector ``uniform(-1, 1) * (10, 10, 30) deg * difficulty`` and the
+        rotation vector ``uniform(-1, 1) * start_rotation * difficulty`` and the
         translation ``normal(0, 0.05 * difficulty)`` of ``ServoTask.sample_start`` (the
         same operations as ``Generator.uniform`` and ``.normal``), applied to the goal.
         """
         d, R_goal = self.task.difficulty, self.goal[:3, :3]
-        rv = (-1.0 + 2.0 * U) * _START_ROTATION * d
+        rv = (-1.0 + 2.0 * U) * self.task.start_rotation * d
         t = 0.0 + (0.05 * d) * Z
         R = R_goal @ Rotation.from_rotvec(rv).as_matrix()  # goal @ pose_from_rotvec(rv, t)
         p = self.goal[:3, 3] + t @ R_goal.T

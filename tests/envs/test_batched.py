@@ -16,6 +16,7 @@ from vsgym.envs.task import feature_error
 from vsgym.geometry import integrate_twist, invert, pose_error, transform_points
 
 BATCHED_IDS = ("vsgym/PinholeServo-v0", "vsgym/ZoomServo-v0", "vsgym/FisheyeServo-v0")
+ALL_BATCHED_IDS = BATCHED_IDS + ("vsgym/PinholeServoHard-v0",)
 MAX_TWIST = np.array([0.1] * 3 + [0.5] * 3)  # ServoEnv's defaults
 
 
@@ -91,11 +92,13 @@ class Reference:
         t_err, r_err = pose_error(self.T, self.goal)
         success = t_err < self.task.success_translation and r_err < self.task.success_rotation
         lost = not visible.all()
-        reward = 10 * (self.e - e) - 0.01
+        # the reward's spec: potential -3 log(e + 1e-3), time, success, failure costs
+        reward = 3 * (np.log(self.e + 1e-3) - np.log(e + 1e-3)) - 0.01
         if success:
             reward += 10
         elif lost:
-            reward -= self.task.failure_penalty + 20 + 0.01 * (self.horizon - self.steps)
+            most_progress = 3 * (np.log(2 + 1e-3) - np.log(1e-3))  # e from 2 to 0
+            reward -= self.task.failure_penalty + most_progress + 0.01 * (self.horizon - self.steps)
         self.e = e
         terminated = success or lost
         truncated = not terminated and self.steps >= self.horizon
@@ -120,7 +123,7 @@ def mixed_actions(env, rng):
 
 
 # --- dynamics -----------------------------------------------------------------------------
-@pytest.mark.parametrize("env_id", BATCHED_IDS)
+@pytest.mark.parametrize("env_id", ALL_BATCHED_IDS)
 def test_sub_envs_equal_the_single_env_reference_step_for_step(env_id):
     n, seed, horizon = 4, 11, 60
     env = make_vec(env_id, n, horizon=horizon, autoreset_mode="SameStep")
@@ -206,7 +209,7 @@ def test_starts_match_the_pybullet_env_with_calibration_errors_and_after_resets(
 
 
 def test_spaces_and_layout_are_the_pybullet_envs():
-    for env_id in BATCHED_IDS:
+    for env_id in ALL_BATCHED_IDS:
         env = make_vec(env_id, 3)
         assert isinstance(env, BatchedServoEnv)
         single = gym.make(env_id, control="kinematic")
