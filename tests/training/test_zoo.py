@@ -69,7 +69,7 @@ def test_rl_zoo3_trains_on_a_vsgym_env_and_vsgym_evaluates_its_model(tmp_path, c
     logs = tmp_path / "zoo"
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "vsgym/PinholeServo-v0",
            "--gym-packages", "vsgym.envs", "-n", "256", "-conf",
-           str(ROOT / "training" / "hyperparams" / "ppo.yml"), "-params", "n_steps:64",
+           str(ROOT / "training" / "hyperparams" / "ppo.yml"), "-params", "n_steps:64", "n_envs:1",
            "batch_size:32", "n_epochs:1", "-f", str(logs), "--seed", "0", "--eval-freq", "-1",
            "--device", "cpu", "--verbose", "0"]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -19,14 +19,28 @@ default: &default
     net_arch: [64, 64]
     log_std_init: -1.0
 
-vsgym/PinholeServo-v0:
+# the feature servo envs: a recipe for the batched env (vsgym train --vec batched),
+# 64 sub-envs x 128 steps per update (README: "Training")
+vsgym/PinholeServo-v0: &servo
   <<: *default
+  n_timesteps: 1000000
+  n_envs: 64
+  n_steps: 128
+  batch_size: 1024
+  n_epochs: 5
+  normalize: true
+  policy_kwargs:
+    net_arch: [128, 128]
+    log_std_init: -1.0
 
 vsgym/ZoomServo-v0:
-  <<: *default
+  <<: *servo
 
 vsgym/FisheyeServo-v0:
-  <<: *default
+  <<: *servo
+
+vsgym/PinholeServoHard-v0:
+  <<: *servo
 
 # the zoom agent shipped in vsgym/envs/models/ (README: "Learned zoom control"), trained
 # on the fast detection path

@@ -86,6 +86,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="training envs: --n-envs PyBullet envs, or the batched numpy sub-envs of "
         "vsgym.envs.batched (feature servo ids; evaluation stays on PyBullet)",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (default 1: the policies are small MLPs, and on a busy "
+        "machine more threads wait on each other; rl-zoo3's --num-threads)",
+    )
     p.set_defaults(func=run)
 
 
@@ -126,6 +133,8 @@ def command_line(args: argparse.Namespace) -> str:
         words.append("--no-progress")
     if getattr(args, "vec", "pybullet") != "pybullet":
         words += ["--vec", args.vec]
+    if getattr(args, "threads", 1) != 1:
+        words += ["--threads", str(args.threads)]
     return shlex.join(words)
 
 
@@ -151,6 +160,11 @@ def run(args: argparse.Namespace) -> int:
     }
     saved["env_kwargs"] = dict(args.env_kwargs)
     saved["overrides"] = overrides
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    import torch
+
+    torch.set_num_threads(args.threads)  # this process is the run: no need to restore
     try:
         result = train(
             args.env,
