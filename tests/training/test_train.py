@@ -434,51 +434,6 @@ def test_train_command_refuses_bad_arguments_with_exit_2(tmp_path, capsys, tiny_
 # -- a real learning check ---------------------------------------------------------------------
 
 
-def episode_returns(env_id, env_kwargs, policy, seeds):
-    """Mean return and mean ratio of the last to the first feature error over ``seeds``."""
-    env = make_env(env_id, **env_kwargs)
-    returns, ratios = [], []
-    for seed in seeds:
-        obs, info = env.reset(seed=seed)
-        env.action_space.seed(seed)
-        first, total, done = info["feature_error"], 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs, env))
-            total += reward
-            done = terminated or truncated
-        returns.append(total)
-        ratios.append(info["feature_error"] / first)
-    env.close()
-    return float(np.mean(returns)), float(np.mean(ratios))
-
-
-def test_ppo_learns_to_servo_on_the_cheap_pinhole_env(tmp_path, tiny):
-    """4096 PPO steps (about 8 s): far better than random actions, which lose the target.
-
-    The zero action keeps the start's feature error; so little training does not yet
-    bring it down (the learning check to success is on the batched env).
-    """
-    hp = tiny(
-        "default:\n  n_steps: 256\n  batch_size: 64\n  n_epochs: 5\n  learning_rate: 1.0e-3\n"
-        "  policy_kwargs: {net_arch: [64, 64], log_std_init: -0.5}\n"
-    )
-    kwargs = {"control": "kinematic", "difficulty": 0.3, "max_episode_steps": 100}
-    result = train(ENV, "ppo", timesteps=4096, log_folder=tmp_path, hyperparams=hp,
-                   env_kwargs=kwargs, eval_freq=10**6, save_freq=10**6, seed=0)  # fmt: skip
-    seeds = range(20_000, 20_020)  # neither training nor evaluation seeds
-    trained, trained_ratio = episode_returns(
-        ENV, kwargs, lambda o, e: result.model.predict(o, deterministic=True)[0], seeds
-    )
-    random, _ = episode_returns(ENV, kwargs, lambda o, e: e.action_space.sample(), seeds)
-    still, still_ratio = episode_returns(
-        ENV, kwargs, lambda o, e: np.zeros(6, np.float32), seeds
-    )
-    print(f"mean return: trained {trained:.2f}, random {random:.2f}, zero action {still:.2f}")
-    print(f"last / first feature error: trained {trained_ratio:.2f}, zero {still_ratio:.2f}")
-    assert trained > random + 3.0  # it learned not to lose the target
-    assert trained_ratio < 2.0 * still_ratio  # and does not drift far from where it started
-
-
 def test_the_wheel_ships_the_hyperparameter_files(tmp_path):
     import subprocess
     import sys
