@@ -205,6 +205,8 @@ def _check(where: str, key: str, kind: str, value: Any, algo: str) -> Any:
             raise _bad(where, key, value, "a number")
         return float(value)
     if kind == "bool":
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            value = value.lower() == "true"  # YAML's spelling, typed on a command line
         if not isinstance(value, bool):
             raise _bad(where, key, value, "true or false")
         return value

@@ -1,4 +1,4 @@
-"""The training toolkit: tiny budgets (SB3 test_run style) and one real learning check."""
+"""The training toolkit: tiny budgets (SB3 test_run style); the learning check: test_learning."""
 
 import json
 
@@ -12,6 +12,7 @@ from vsgym.training.config import (
     ALGOS,
     LinearSchedule,
     PPOConfig,
+    apply_overrides,
     load_hyperparams,
     make_config,
     model_kwargs,
@@ -525,3 +526,11 @@ def test_resume_drops_the_logs_of_the_abandoned_stretch(tmp_path, tiny_ppo):
     board.Reload()
     steps = [e.step for e in board.Scalars("eval/mean_reward")]
     assert steps == [32, 64, 96, 128, 160, 192]  # the abandoned 96 is purged, not doubled
+
+
+def test_a_boolean_override_takes_yaml_spelling():
+    config = make_config("ppo", {})
+    assert apply_overrides(config, "ppo", {"normalize": "true"}).normalize is True
+    assert apply_overrides(config, "ppo", {"normalize": "False"}).normalize is False
+    with pytest.raises(ValueError, match="normalize"):
+        apply_overrides(config, "ppo", {"normalize": "yes"})
