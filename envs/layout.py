@@ -15,6 +15,7 @@ The servo envs' feature vector (``servo_layout``)::
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -88,20 +89,26 @@ class ObservationLayout:
         Raises:
             ValueError: a field missing, unknown or of the wrong size.
         """
-        missing = [n for n in self.names if n not in values]
-        unknown = [n for n in values if n not in self.names]
-        if missing or unknown:
+        names, sizes = self._names_and_sizes
+        if values.keys() != names.keys():
+            missing = [n for n in names if n not in values]
+            unknown = [n for n in values if n not in names]
             raise ValueError(
-                f"pack needs exactly the fields {', '.join(self.names)}; "
+                f"pack needs exactly the fields {', '.join(names)}; "
                 f"missing {missing}, unknown {unknown}"
             )
-        parts = []
-        for name, shape in self.fields:
-            v = np.ravel(values[name])
-            if v.size != math.prod(shape):
-                raise ValueError(f"field {name!r} needs {math.prod(shape)} values, got {v.size}")
-            parts.append(v)
-        return np.concatenate(parts).astype(np.float32)
+        parts = [np.ravel(values[name]) for name in names]
+        if [v.size for v in parts] != sizes:
+            name, v = next((n, v) for n, v in zip(names, parts) if v.size != names[n])
+            raise ValueError(f"field {name!r} needs {names[name]} values, got {v.size}")
+        # cast while concatenating: the float32 values of concatenate(...).astype(float32)
+        return np.concatenate(parts, dtype=np.float32)
+
+    @functools.cached_property
+    def _names_and_sizes(self) -> tuple[dict[str, int], list[int]]:
+        """Each field's size by name, in order, and the list of sizes (made once)."""
+        names = {name: math.prod(shape) for name, shape in self.fields}
+        return names, list(names.values())
 
     def unpack(self, obs: Any) -> dict[str, np.ndarray]:
         """Every field of an observation by name, with its shape (views, not copies).
@@ -135,7 +142,8 @@ def scaled_pixels(uv: np.ndarray, visible: np.ndarray, width: int, height: int) 
     size = np.array([width, height], dtype=float)
     with np.errstate(invalid="ignore"):
         out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
-    return np.clip(out, -10, 10)
+    # np.clip(out, -10, 10), without its Python wrappers
+    return np.minimum(np.maximum(out, -10.0), 10.0)
 
 
 def pixels_from_scaled(scaled: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -10,16 +10,16 @@ the joints directly.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
 import pybullet as p
-from scipy.spatial.transform import Rotation
 
 from vsgym._checks import choice, float_array
 from vsgym._types import Pose, Twist
 from vsgym.envs.world import World
-from vsgym.geometry import invert, make_pose
+from vsgym.geometry import invert, make_pose, rotation_from_matrix
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
@@ -71,6 +71,13 @@ class Robot:
         self.max_force = np.array([info[j][10] for j in self.joints])
         self.n = len(self.joints)
         self._forces = list(self.max_force)
+        # per-call constants of the PyBullet calls and of the DLS, made once
+        self._zeros = [0.0] * self.n
+        self._zero_velocities = [[0.0]] * self.n
+        self._mount_point = self.hand_eye[:3, 3].tolist()
+        self._cam_to_link = invert(self.hand_eye)
+        self._dls_damping = self.damping**2 * np.eye(6)
+        self._motors_idle = False  # whether the motors hold zero velocity already
         self.q = self.joint_positions()  # joint angles, kept current by every motion
 
     @property
@@ -88,29 +95,35 @@ class Robot:
         """Teleport the arm to joint angles ``q`` with zero velocity."""
         c = self.world.client_id
         self.q = np.array(q, dtype=float)
-        for j, qj in zip(self.joints, q):
-            p.resetJointState(self.body, j, float(qj), 0.0, physicsClientId=c)
-        p.setJointMotorControlArray(
+        # one call for all joints (a fifth of six resetJointState calls)
+        p.resetJointStatesMultiDof(
             self.body,
             self.joints,
-            p.VELOCITY_CONTROL,
-            targetVelocities=[0.0] * self.n,
-            forces=list(self.max_force),
+            targetValues=[[qj] for qj in self.q.tolist()],
+            targetVelocities=self._zero_velocities,
             physicsClientId=c,
         )
+        if not self._motors_idle:  # the motors keep their command until the next one
+            p.setJointMotorControlArray(
+                self.body,
+                self.joints,
+                p.VELOCITY_CONTROL,
+                targetVelocities=self._zeros,
+                forces=self._forces,
+                physicsClientId=c,
+            )
+            self._motors_idle = True
 
     def link_pose(self) -> Pose:
         """World pose of the last link (T_w_link)."""
-        s = p.getLinkState(
-            self.body,
-            self.ee_link,
-            computeForwardKinematics=True,
-            physicsClientId=self.world.client_id,
-        )
-        R = np.reshape(
-            p.getMatrixFromQuaternion(s[5], physicsClientId=self.world.client_id), (3, 3)
-        )
-        return make_pose(R, s[4])
+        c = self.world.client_id
+        s = p.getLinkState(self.body, self.ee_link, computeForwardKinematics=1, physicsClientId=c)
+        r = p.getMatrixFromQuaternion(s[5], physicsClientId=c)
+        x, y, z = s[4]
+        # the matrix of make_pose(R, t), built from one list
+        return np.array(
+            [r[0], r[1], r[2], x, r[3], r[4], r[5], y, r[6], r[7], r[8], z, 0.0, 0.0, 0.0, 1.0]
+        ).reshape(4, 4)
 
     def camera_pose(self) -> Pose:
         """World pose of the camera, T_wc (camera frame x right, y down, z forward)."""
@@ -119,23 +132,23 @@ class Robot:
     def at_joint_limit(self, margin: float = 1e-3) -> bool:
         """Whether a joint is within ``margin`` rad of its range's end."""
         q = self.q
-        return bool(np.any(q <= self.lower + margin) or np.any(q >= self.upper - margin))
+        return bool((q <= self.lower + margin).any() or (q >= self.upper - margin).any())
 
     # --- kinematics -------------------------------------------------------------------
     def jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
         """(6, n) Jacobian mapping joint rates to the camera's (v, omega) in the world frame."""
         q = self.joint_positions() if q is None else q
-        zeros = [0.0] * self.n
+        zeros = self._zeros
         lin, ang = p.calculateJacobian(
             self.body,
             self.ee_link,
-            list(self.hand_eye[:3, 3]),
-            list(q),
+            self._mount_point,
+            np.asarray(q, dtype=float).tolist(),
             zeros,
             zeros,
             physicsClientId=self.world.client_id,
         )
-        return np.vstack([np.asarray(lin), np.asarray(ang)])
+        return np.array(lin + ang)  # the rows of both tuples at once
 
     def joint_velocities(self, twist: Twist, T_wc: Pose | None = None) -> np.ndarray:
         """Joint rates (n,) realising the camera twist (camera frame), DLS and limits applied.
@@ -145,15 +158,15 @@ class Robot:
         twist = np.asarray(twist, dtype=float)
         q = self.q
         R = (self.camera_pose() if T_wc is None else T_wc)[:3, :3]
-        V_world = np.concatenate([R @ twist[:3], R @ twist[3:]])
+        V_world = np.concatenate((R @ twist[:3], R @ twist[3:]))
         J = self.jacobian(q)
-        qd = J.T @ np.linalg.solve(J @ J.T + self.damping**2 * np.eye(6), V_world)
+        qd = J.T @ np.linalg.solve(J @ J.T + self._dls_damping, V_world)
         # common scaling keeps the direction of motion when a joint saturates
-        scale = np.max(np.abs(qd) / self.max_speed)
+        scale = (np.abs(qd) / self.max_speed).max()
         if scale > 1:
             qd = qd / scale
-        lo, hi = (self.lower - q) / self.dt, (self.upper - q) / self.dt
-        return np.clip(qd, lo, hi)
+        dt = self.dt
+        return np.clip(qd, (self.lower - q) / dt, (self.upper - q) / dt)
 
     def apply_twist(self, twist: Twist, T_wc: Pose | None = None) -> None:
         """Execute the camera twist for one control step (``dt`` seconds).
@@ -168,10 +181,11 @@ class Robot:
             self.body,
             self.joints,
             p.VELOCITY_CONTROL,
-            targetVelocities=list(qd),
+            targetVelocities=qd.tolist(),
             forces=self._forces,
             physicsClientId=self.world.client_id,
         )
+        self._motors_idle = False
         self.world.step(self.substeps)
         self.q = self.joint_positions()
 
@@ -184,8 +198,8 @@ class Robot:
         camera pose (PyBullet's solver alone is approximate).
         """
         c = self.world.client_id
-        T_link = T_wc @ invert(self.hand_eye)
-        pos, quat = list(T_link[:3, 3]), list(Rotation.from_matrix(T_link[:3, :3]).as_quat())
+        T_link = T_wc @ self._cam_to_link
+        pos, quat = T_link[:3, 3].tolist(), rotation_from_matrix(T_link[:3, :3]).as_quat().tolist()
         saved = self.joint_positions()
         if q0 is not None:
             self.reset_joints(q0)
@@ -195,10 +209,10 @@ class Robot:
                 self.ee_link,
                 pos,
                 quat,
-                lowerLimits=list(self.lower),
-                upperLimits=list(self.upper),
-                jointRanges=list(self.upper - self.lower),
-                restPoses=list(self.joint_positions()),
+                lowerLimits=self.lower.tolist(),
+                upperLimits=self.upper.tolist(),
+                jointRanges=(self.upper - self.lower).tolist(),
+                restPoses=self.joint_positions().tolist(),
                 maxNumIterations=iters,
                 residualThreshold=1e-6,
                 physicsClientId=c,
@@ -206,17 +220,19 @@ class Robot:
         )
         q = np.clip(q, self.lower, self.upper)
         err = np.inf
+        damping = 1e-6 * np.eye(6)
         for _ in range(50):
             self.reset_joints(q)
             T = self.camera_pose()
             dp = T_wc[:3, 3] - T[:3, 3]
-            dr = Rotation.from_matrix(T_wc[:3, :3] @ T[:3, :3].T).as_rotvec()
-            err = float(np.linalg.norm(dp) + np.linalg.norm(dr))
+            dr = rotation_from_matrix(T_wc[:3, :3] @ T[:3, :3].T).as_rotvec()
+            # np.linalg.norm of a vector is sqrt(x.dot(x)): the same without its wrapper
+            err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
             if err < 1e-7:
                 break
             J = self.jacobian(q)
             q = np.clip(
-                q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), np.r_[dp, dr]),
+                q + J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dr))),
                 self.lower,
                 self.upper,
             )

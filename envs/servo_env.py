@@ -595,9 +595,9 @@ class ServoEnv(gym.Env, EzPickle):
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action contains NaN or infinite values: {a}")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip without its Python wrappers
 
     def _info(self, m: Measurement, outcome: Outcome) -> dict:
         t_err, r_err = outcome.pose_errors
@@ -606,7 +606,7 @@ class ServoEnv(gym.Env, EzPickle):
             "rotation_error_deg": float(np.rad2deg(r_err)),
             "feature_error": outcome.feature_error,
             "visible_count": int(m.visible.sum()),
-            "lost_points": [int(i) for i in np.flatnonzero(~m.visible)],
+            "lost_points": np.flatnonzero(~m.visible).tolist(),
             "end_reason": outcome.reason,
             "is_success": outcome.reason == "success",
             "reward_terms": outcome.terms,

@@ -178,11 +178,15 @@ class _Intrinsics:
 
     def to_pixels(self, m: Normalized) -> Pixels:
         """Map normalized coordinates (x, y) to pixels: p = K (x, y, 1)."""
-        m = float_array("m", m, (-1, 2), finite=False)
+        return self._to_pixels(float_array("m", m, (-1, 2), finite=False))
+
+    def _to_pixels(self, m: Normalized) -> Pixels:
+        """``to_pixels`` of a checked float array (the kernel, no validation)."""
         x, y = m[..., 0], m[..., 1]
-        u = self.f * (x + self.skew * y) + self.u0
-        v = self.aspect * self.f * y + self.v0
-        return np.stack([u, v], axis=-1)
+        uv = np.empty(m.shape)
+        uv[..., 0] = self.f * (x + self.skew * y) + self.u0
+        uv[..., 1] = self.aspect * self.f * y + self.v0
+        return uv
 
     def normalize(self, uv: Pixels) -> Normalized:
         """Map pixels to normalized coordinates: the first two entries of K^-1 (u, v, 1)."""
@@ -193,7 +197,9 @@ class _Intrinsics:
 
     def in_image(self, uv: Pixels) -> Mask:
         """Whether pixels lie inside the image rectangle [0, width] x [0, height]."""
-        uv = float_array("uv", uv, (-1, 2), finite=False)
+        return self._in_image(float_array("uv", uv, (-1, 2), finite=False))
+
+    def _in_image(self, uv: Pixels) -> Mask:
         u, v = uv[..., 0], uv[..., 1]
         with np.errstate(invalid="ignore"):
             return (u >= 0) & (u <= self.width) & (v >= 0) & (v <= self.height)
@@ -258,17 +264,21 @@ class _Intrinsics:
             valid: (..., N) whether the point lies in the model's projection domain
                 (it may still fall outside the image: see ``visible``).
         """
-        m, valid = self.project_normalized(X)
-        return self.to_pixels(m), valid
+        m, valid = self._project_normalized(float_array("X", X, (-1, 3)))
+        return self._to_pixels(m), valid
 
     def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
         """Project camera-frame points to normalized coordinates m (K^-1 p); see ``project``."""
+        return self._project_normalized(float_array("X", X, (-1, 3)))
+
+    def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
+        """``project_normalized`` of a checked float array (the model's kernel)."""
         raise NotImplementedError
 
     def visible(self, X: Points3) -> Mask:
         """Whether camera-frame points project into the image."""
         uv, valid = self.project(X)
-        return valid & self.in_image(uv)
+        return valid & self._in_image(uv)
 
     def depth(self, X: Points3) -> FloatArray:
         """The model's depth of camera-frame points: the scale that maps a ray back to X."""
@@ -326,8 +336,7 @@ class PinholeCamera(_Intrinsics):
     Depth convention: ``depth(X)`` is Z, the coordinate along the optical axis.
     """
 
-    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:  # noqa: D102
-        X = float_array("X", X, (-1, 3))
+    def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
         Z = X[..., 2]
         valid = Z > 0
         safe = np.where(valid, Z, 1.0)
@@ -397,8 +406,7 @@ class UnifiedCamera(_Intrinsics):
         """Smallest Z/|X| of the one-to-one domain (exclusive)."""
         return -min(self.xi, 1.0 / self.xi) if self.xi > 0 else 0.0
 
-    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:  # noqa: D102
-        X = float_array("X", X, (-1, 3))
+    def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
         rho = np.linalg.norm(X, axis=-1)
         with np.errstate(invalid="ignore", divide="ignore"):
             valid = (rho > 0) & (X[..., 2] > self._cos_limit * rho)
@@ -570,14 +578,17 @@ class BrownConradyCamera(PinholeCamera):
 
     def to_pixels(self, m: Normalized) -> Pixels:
         """Map undistorted normalized coordinates to pixels: p = K distort(m)."""
-        return super().to_pixels(self.distort(m))
+        return super().to_pixels(m)
+
+    def _to_pixels(self, m: Normalized) -> Pixels:
+        return super()._to_pixels(self.distort(m))
 
     def normalize(self, uv: Pixels) -> Normalized:
         """Map pixels to undistorted normalized coordinates (NaN where not a ray)."""
         return self.undistort(super().normalize(uv))[0]
 
-    def project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:  # noqa: D102
-        m, valid = super().project_normalized(X)
+    def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
+        m, valid = super()._project_normalized(X)
         if self.distorted:
             valid &= self._in_domain(m)
             m[~valid] = np.nan

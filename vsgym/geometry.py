@@ -24,6 +24,7 @@ __all__ = [
     "integrate_twist",
     "pose_error",
     "adjoint",
+    "rotation_from_matrix",
 ]
 
 
@@ -58,11 +59,32 @@ def pose_from_rotvec(rotvec: FloatArray, t: FloatArray) -> Pose:
     return make_pose(flat.reshape(rotvec.shape[:-1] + (3, 3)), t)
 
 
+def rotation_from_matrix(R: FloatArray) -> Rotation:
+    """``Rotation.from_matrix(R)`` of one (3, 3) rotation matrix, its validity check made cheap.
+
+    scipy checks the determinant and that R R^T is I to within 1e-12 (about three
+    quarters of its 55 us), and orthonormalizes R where it is not. Where R R^T is
+    within 1e-13 of I and det R > 0, that check passes, and R goes to scipy with
+    ``assume_valid=True``: the same rotation, bit for bit. Any other R (a stack of
+    matrices too) takes scipy's own path.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        off = np.abs(R @ R.T - _EYE3).max()
+        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        if off <= 1e-13 and a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0:
+            return Rotation.from_matrix(R, assume_valid=True)
+    return Rotation.from_matrix(R)
+
+
+_EYE3 = np.eye(3)
+
+
 def invert(T: Pose) -> Pose:
     """Inverse of homogeneous transforms: (R, t)^-1 = (R^T, -R^T t)."""
     T = np.asarray(T, dtype=float)
     out = np.zeros(T.shape)
-    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    Rt = T[..., :3, :3].swapaxes(-1, -2)
     out[..., :3, :3] = Rt
     out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
     out[..., 3, 3] = 1.0
@@ -114,15 +136,19 @@ def pose_error(T: Pose, T_ref: Pose) -> tuple[FloatArray, FloatArray]:
     relative pose T_ref^-1 T: |t| and the angle of its rotation, in [0, pi].
     """
     D = invert(T_ref) @ np.asarray(T, dtype=float)
-    trans = np.linalg.norm(D[..., :3, 3], axis=-1)
+    t = D[..., :3, 3]
     R = D[..., :3, :3]
     # atan2(sin, cos) of the rotation angle: accurate at every angle, 0 and pi included
-    axis = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
-    )
-    sin = 0.5 * np.linalg.norm(axis, axis=-1)
-    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    axis = R[..., _AXIS_ROWS, _AXIS_COLS] - R[..., _AXIS_COLS, _AXIS_ROWS]
+    # |x| as np.linalg.norm(x, axis=-1) computes it, without its wrapper
+    trans = np.sqrt(np.add.reduce(t * t, axis=-1))
+    sin = 0.5 * np.sqrt(np.add.reduce(axis * axis, axis=-1))
+    cos = 0.5 * (R.trace(axis1=-2, axis2=-1) - 1.0)
     return trans, np.arctan2(sin, cos)
+
+
+# (R21 - R12, R02 - R20, R10 - R01): the axis of a rotation matrix times 2 sin(angle)
+_AXIS_ROWS, _AXIS_COLS = [2, 0, 1], [1, 2, 0]
 
 
 def adjoint(T: Pose) -> FloatArray:
