@@ -78,6 +78,7 @@ class Robot:
         self._cam_to_link = invert(self.hand_eye)
         self._dls_damping = self.damping**2 * np.eye(6)
         self._motors_idle = False  # whether the motors hold zero velocity already
+        self._limit_bounds: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # by margin
         self.q = self.joint_positions()  # joint angles, kept current by every motion
 
     @property
@@ -131,8 +132,11 @@ class Robot:
 
     def at_joint_limit(self, margin: float = 1e-3) -> bool:
         """Whether a joint is within ``margin`` rad of its range's end."""
+        bounds = self._limit_bounds.get(margin)
+        if bounds is None:
+            bounds = self._limit_bounds[margin] = (self.lower + margin, self.upper - margin)
         q = self.q
-        return bool((q <= self.lower + margin).any() or (q >= self.upper - margin).any())
+        return bool((q <= bounds[0]).any() or (q >= bounds[1]).any())
 
     # --- kinematics -------------------------------------------------------------------
     def jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
@@ -166,7 +170,8 @@ class Robot:
         if scale > 1:
             qd = qd / scale
         dt = self.dt
-        return np.clip(qd, (self.lower - q) / dt, (self.upper - q) / dt)
+        # np.clip(qd, lo, hi), without its Python wrappers
+        return np.minimum(np.maximum(qd, (self.lower - q) / dt), (self.upper - q) / dt)
 
     def apply_twist(self, twist: Twist, T_wc: Pose | None = None) -> None:
         """Execute the camera twist for one control step (``dt`` seconds).

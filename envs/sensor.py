@@ -182,8 +182,7 @@ class EyeInHandCamera:
 
     def project(self, T_wc: Pose) -> tuple[np.ndarray, np.ndarray]:
         """Exact pixels (N, 2) through the current camera, and visibility (N,)."""
-        uv, valid = self.camera.project(self.points_in_camera(T_wc))
-        return uv, valid & self.camera.in_image(uv)
+        return self.camera.project_visible(self.points_in_camera(T_wc))
 
     def render(self, T_wc: Pose) -> np.ndarray:
         """The current camera's RGB image (H, W, 3) uint8 at ``T_wc``."""

@@ -20,6 +20,7 @@ style, and the read-only properties that keep the env's public attributes.)
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -603,9 +604,9 @@ class ServoEnv(gym.Env, EzPickle):
         t_err, r_err = outcome.pose_errors
         return {
             "pose_error_m": float(t_err),
-            "rotation_error_deg": float(np.rad2deg(r_err)),
+            "rotation_error_deg": math.degrees(r_err),  # np.rad2deg's value, as a float
             "feature_error": outcome.feature_error,
-            "visible_count": int(m.visible.sum()),
+            "visible_count": int(np.count_nonzero(m.visible)),
             "lost_points": np.flatnonzero(~m.visible).tolist(),
             "end_reason": outcome.reason,
             "is_success": outcome.reason == "success",

@@ -23,6 +23,7 @@ ignores the mask fails loudly instead of servoing on garbage.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -182,11 +183,24 @@ class _Intrinsics:
 
     def _to_pixels(self, m: Normalized) -> Pixels:
         """``to_pixels`` of a checked float array (the kernel, no validation)."""
-        x, y = m[..., 0], m[..., 1]
-        uv = np.empty(m.shape)
-        uv[..., 0] = self.f * (x + self.skew * y) + self.u0
-        uv[..., 1] = self.aspect * self.f * y + self.v0
+        # u = f (x + skew y) + u0 and v = (aspect f) y + v0, both columns at once
+        uv = m.copy()
+        uv[..., 0] += self.skew * m[..., 1]
+        uv *= self._pixel_scale
+        uv += self._principal_point
         return uv
+
+    @functools.cached_property
+    def _pixel_scale(self) -> FloatArray:
+        return np.array([self.f, self.aspect * self.f])
+
+    @functools.cached_property
+    def _principal_point(self) -> FloatArray:
+        return np.array([self.u0, self.v0])
+
+    @functools.cached_property
+    def _image_size(self) -> FloatArray:
+        return np.array([self.width, self.height], dtype=float)
 
     def normalize(self, uv: Pixels) -> Normalized:
         """Map pixels to normalized coordinates: the first two entries of K^-1 (u, v, 1)."""
@@ -200,9 +214,8 @@ class _Intrinsics:
         return self._in_image(float_array("uv", uv, (-1, 2), finite=False))
 
     def _in_image(self, uv: Pixels) -> Mask:
-        u, v = uv[..., 0], uv[..., 1]
-        with np.errstate(invalid="ignore"):
-            return (u >= 0) & (u <= self.width) & (v >= 0) & (v <= self.height)
+        with np.errstate(invalid="ignore"):  # NaN pixels are outside
+            return ((uv >= 0) & (uv <= self._image_size)).all(axis=-1)
 
     # --- zoom -------------------------------------------------------------------------
     def with_focal(self, f: float):
@@ -277,8 +290,12 @@ class _Intrinsics:
 
     def visible(self, X: Points3) -> Mask:
         """Whether camera-frame points project into the image."""
+        return self.project_visible(X)[1]
+
+    def project_visible(self, X: Points3) -> tuple[Pixels, Mask]:
+        """``project(X)`` and ``visible(X)`` in one pass: pixels (..., N, 2) and (..., N) mask."""
         uv, valid = self.project(X)
-        return valid & self._in_image(uv)
+        return uv, valid & self._in_image(uv)
 
     def depth(self, X: Points3) -> FloatArray:
         """The model's depth of camera-frame points: the scale that maps a ray back to X."""
@@ -337,9 +354,11 @@ class PinholeCamera(_Intrinsics):
     """
 
     def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
-        Z = X[..., 2]
-        valid = Z > 0
-        safe = np.where(valid, Z, 1.0)
+        Z = X[..., 2:]
+        valid = Z[..., 0] > 0
+        if valid.all():  # the common case, without the masking
+            return X[..., :2] / Z, valid
+        safe = np.where(valid, Z[..., 0], 1.0)
         m = X[..., :2] / safe[..., None]
         m[~valid] = np.nan
         return m, valid

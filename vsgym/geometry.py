@@ -8,6 +8,8 @@ frame, so that a camera pose evolves as ``T_wc(t + dt) = T_wc(t) @ exp(dt * twis
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -44,7 +46,10 @@ def make_pose(R: FloatArray, t: FloatArray) -> Pose:
     t = np.asarray(t, dtype=float)
     if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,):
         raise ValueError(f"make_pose needs R (..., 3, 3) and t (..., 3), got {R.shape}, {t.shape}")
-    shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    if R.ndim == 2 and t.ndim == 1:
+        shape = ()  # one pose: np.broadcast_shapes costs more than the rest
+    else:
+        shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
     T = np.zeros(shape + (4, 4))
     T[..., :3, :3] = R
     T[..., :3, 3] = t
@@ -136,10 +141,17 @@ def pose_error(T: Pose, T_ref: Pose) -> tuple[FloatArray, FloatArray]:
     relative pose T_ref^-1 T: |t| and the angle of its rotation, in [0, pi].
     """
     D = invert(T_ref) @ np.asarray(T, dtype=float)
+    if D.ndim == 2:
+        # one pair of poses: the same sums on Python floats, a fifth of the numpy calls
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), _ = D.tolist()
+        a, b, c = r21 - r12, r02 - r20, r10 - r01
+        sin = 0.5 * math.sqrt(a * a + b * b + c * c)
+        cos = 0.5 * ((r00 + r11 + r22) - 1.0)
+        return np.float64(math.sqrt(x * x + y * y + z * z)), np.arctan2(sin, cos)
     t = D[..., :3, 3]
     R = D[..., :3, :3]
     # atan2(sin, cos) of the rotation angle: accurate at every angle, 0 and pi included
-    axis = R[..., _AXIS_ROWS, _AXIS_COLS] - R[..., _AXIS_COLS, _AXIS_ROWS]
+    axis = (R - R.swapaxes(-1, -2))[..., _AXIS_ROWS, _AXIS_COLS]
     # |x| as np.linalg.norm(x, axis=-1) computes it, without its wrapper
     trans = np.sqrt(np.add.reduce(t * t, axis=-1))
     sin = 0.5 * np.sqrt(np.add.reduce(axis * axis, axis=-1))
