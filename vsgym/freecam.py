@@ -18,7 +18,14 @@ import numpy as np
 from vsgym._checks import finite_scalar, float_array, positive_int
 from vsgym._types import BoolArray, FloatArray, Pixels, Pose, Twist
 from vsgym.cameras import Camera
-from vsgym.geometry import integrate_twist, invert, pose_error, pose_from_rotvec, transform_points
+from vsgym.geometry import (
+    integrate_twist,
+    invert,
+    pose_error,
+    pose_from_rotvec,
+    relative_pose_error,
+    transform_points,
+)
 from vsgym.targets import Target
 
 __all__ = [
@@ -192,6 +199,7 @@ def run_servo(
         raise TypeError("pixel_noise > 0 needs rng, a numpy.random.Generator")
     goal = target.desired_pose if desired_pose is None else desired_pose
     goal = np.broadcast_to(float_array("desired_pose", goal, (4, 4)), (B, 4, 4))
+    goal_inv = invert(np.ascontiguousarray(goal))  # once, not at every iteration
 
     status = np.full(B, "max_iter", dtype=object)
     iterations = np.zeros(B, dtype=int)
@@ -209,7 +217,7 @@ def run_servo(
         uv, valid = camera.project(X)
         if zoom is not None:
             uv = _refocus(camera, uv, focal[alive])
-        t_err, r_err = pose_error(sim.poses[alive], goal[alive])
+        t_err, r_err = relative_pose_error(goal_inv[alive] @ sim.poses[alive])
         if record:
             frame = np.full((B, N, 2), np.nan)
             frame[alive] = uv
