@@ -3,6 +3,11 @@ run, and the memory growth over a long run.
 
     python benchmarks/bench_envs.py [--steps 2000] [--memory-steps 100000]
 
+Two protocols, resets included in both: "small", actions uniform in +-0.05 (a policy
+near the goal; episodes run to the horizon), and "uniform", actions uniform in +-1 (the
+start of RL training; episodes end early, so resets weigh more). The feature env runs
+with velocity control (motors and physics) and with ``control="kinematic"``.
+
 Needs panda-gym in the same environment (``make bench`` builds .venv-bench with it).
 """
 
@@ -16,17 +21,21 @@ import vsgym.envs  # noqa: F401
 
 MODES = {
     "features/true (pinhole)": ("vsgym/PinholeServo-v0", {}),
+    "features/true, kinematic": ("vsgym/PinholeServo-v0", {"control": "kinematic"}),
     "pinhole 128x128 detected": ("vsgym/PinholeServo-v0", {"feature_source": "detected"}),
     "fisheye 640x480 detected": ("vsgym/FisheyeServo-v0", {"feature_source": "detected"}),
 }
+PROTOCOLS = {"small": 0.05, "uniform": 1.0}
+"""Half-width of the uniform action distribution of each protocol."""
 
 
-def steps_per_second(env_id, kwargs, steps, seed=0, repeats=3):
-    """Best of ``repeats`` timings of ``steps`` random small actions, resets included."""
+def steps_per_second(env_id, kwargs, steps, protocol="small", seed=0, repeats=3):
+    """Best of ``repeats`` timings of ``steps`` random actions of ``protocol``, resets included."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    actions = rng.uniform(-0.05, 0.05, (steps,) + env.action_space.shape).astype(np.float32)
+    half = PROTOCOLS[protocol]
+    actions = rng.uniform(-half, half, (steps,) + env.action_space.shape).astype(np.float32)
     best = 0.0
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -69,12 +78,19 @@ def main():
 
     from vsgym.envs.render import PinholeRenderer
 
-    panda = steps_per_second("PandaReach-v3", {}, args.steps)
-    print(f"{'PandaReach-v3 (panda-gym)':28s} {panda:8.0f} steps/s")
-    for name, (eid, kw) in MODES.items():
-        n = args.steps if "true" in name else max(200, args.steps // 10)
-        rate = steps_per_second(eid, kw, n)
-        print(f"{name:28s} {rate:8.0f} steps/s   {rate / panda:5.2f}x PandaReach")
+    for protocol, half in PROTOCOLS.items():
+        print(f"actions uniform in +-{half} ({protocol}), resets included:")
+        panda = steps_per_second("PandaReach-v3", {}, args.steps, protocol)
+        print(f"  {'PandaReach-v3 (panda-gym)':28s} {panda:8.0f} steps/s")
+        rates = {}
+        for name, (eid, kw) in MODES.items():
+            if "detected" in name and protocol != "small":
+                continue  # rendering dominates there whatever the actions
+            n = args.steps if "true" in name else max(200, args.steps // 10)
+            rates[name] = rate = steps_per_second(eid, kw, n, protocol)
+            print(f"  {name:28s} {rate:8.0f} steps/s   {rate / panda:5.2f}x PandaReach")
+        kin, vel = rates["features/true, kinematic"], rates["features/true (pinhole)"]
+        print(f"  kinematic vs velocity control: {kin / vel:.2f}x")
     print(f"renderer: {getattr(PinholeRenderer, 'last_backend', 'tiny')}")
     if args.memory_steps:
         r0, r1 = memory_growth(args.memory_steps)

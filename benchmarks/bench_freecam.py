@@ -47,8 +47,14 @@ def main():
     t_batch = best_of(args.repeats, batched)
     t_loop = best_of(args.repeats, one_by_one)
     print(f"{args.runs} runs of IBVS on tahri6, {iters} control iterations in all")
-    print(f"  batched:    {t_batch:.3f} s  ({iters / t_batch:,.0f} iterations/s)")
-    print(f"  one by one: {t_loop:.3f} s  ({iters / t_loop:,.0f} iterations/s)")
+    print(
+        f"  batched:    {t_batch:.3f} s  ({iters / t_batch:,.0f} iterations/s, "
+        f"{1e6 * t_batch / iters:.1f} us per run-iteration)"
+    )
+    print(
+        f"  one by one: {t_loop:.3f} s  ({iters / t_loop:,.0f} iterations/s, "
+        f"{1e6 * t_loop / iters:.1f} us per run-iteration)"
+    )
     print(f"  speed-up of batching: {t_loop / t_batch:.1f}x")
 
 
