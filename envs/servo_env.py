@@ -20,6 +20,7 @@ style, and the read-only properties that keep the env's public attributes.)
 from __future__ import annotations
 
 import inspect
+import math
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -602,18 +603,18 @@ class ServoEnv(gym.Env, EzPickle):
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action contains NaN or infinite values: {a}")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip without its Python wrappers
 
     def _info(self, m: Measurement, outcome: Outcome) -> dict:
         t_err, r_err = outcome.pose_errors
         return {
             "pose_error_m": float(t_err),
-            "rotation_error_deg": float(np.rad2deg(r_err)),
+            "rotation_error_deg": math.degrees(r_err),  # np.rad2deg's value, as a float
             "feature_error": outcome.feature_error,
-            "visible_count": int(m.visible.sum()),
-            "lost_points": [int(i) for i in np.flatnonzero(~m.visible)],
+            "visible_count": int(np.count_nonzero(m.visible)),
+            "lost_points": np.flatnonzero(~m.visible).tolist(),
             "end_reason": outcome.reason,
             "is_success": outcome.reason == "success",
             "reward_terms": outcome.terms,

@@ -8,6 +8,8 @@ frame, so that a camera pose evolves as ``T_wc(t + dt) = T_wc(t) @ exp(dt * twis
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -24,17 +26,20 @@ __all__ = [
     "integrate_twist",
     "pose_error",
     "adjoint",
+    "rotation_from_matrix",
+    "relative_pose_error",
 ]
 
 
 def skew(w: FloatArray) -> FloatArray:
     """Cross-product matrices (..., 3, 3) of vectors w (..., 3), so that W x = w x x."""
     w = np.asarray(w, dtype=float)
-    z = np.zeros(w.shape[:-1])
     wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
-    return np.stack(
-        [np.stack([z, -wz, wy], -1), np.stack([wz, z, -wx], -1), np.stack([-wy, wx, z], -1)], -2
-    )
+    W = np.zeros(w.shape + (3,))  # filled in place: a fifth of the cost of stacking rows
+    W[..., 0, 1], W[..., 0, 2] = -wz, wy
+    W[..., 1, 0], W[..., 1, 2] = wz, -wx
+    W[..., 2, 0], W[..., 2, 1] = -wy, wx
+    return W
 
 
 def make_pose(R: FloatArray, t: FloatArray) -> Pose:
@@ -43,7 +48,10 @@ def make_pose(R: FloatArray, t: FloatArray) -> Pose:
     t = np.asarray(t, dtype=float)
     if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,):
         raise ValueError(f"make_pose needs R (..., 3, 3) and t (..., 3), got {R.shape}, {t.shape}")
-    shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    if R.ndim == 2 and t.ndim == 1:
+        shape = ()  # one pose: np.broadcast_shapes costs more than the rest
+    else:
+        shape = np.broadcast_shapes(R.shape[:-2], t.shape[:-1])
     T = np.zeros(shape + (4, 4))
     T[..., :3, :3] = R
     T[..., :3, 3] = t
@@ -58,11 +66,32 @@ def pose_from_rotvec(rotvec: FloatArray, t: FloatArray) -> Pose:
     return make_pose(flat.reshape(rotvec.shape[:-1] + (3, 3)), t)
 
 
+def rotation_from_matrix(R: FloatArray) -> Rotation:
+    """``Rotation.from_matrix(R)`` of one (3, 3) rotation matrix, its validity check made cheap.
+
+    scipy checks the determinant and that R R^T is I to within 1e-12 (about three
+    quarters of its 55 us), and orthonormalizes R where it is not. Where R R^T is
+    within 1e-13 of I and det R > 0, that check passes, and R goes to scipy with
+    ``assume_valid=True``: the same rotation, bit for bit. Any other R (a stack of
+    matrices too) takes scipy's own path.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        off = np.abs(R @ R.T - _EYE3).max()
+        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        if off <= 1e-13 and a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0:
+            return Rotation.from_matrix(R, assume_valid=True)
+    return Rotation.from_matrix(R)
+
+
+_EYE3 = np.eye(3)
+
+
 def invert(T: Pose) -> Pose:
     """Inverse of homogeneous transforms: (R, t)^-1 = (R^T, -R^T t)."""
     T = np.asarray(T, dtype=float)
     out = np.zeros(T.shape)
-    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    Rt = T[..., :3, :3].swapaxes(-1, -2)
     out[..., :3, :3] = Rt
     out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
     out[..., 3, 3] = 1.0
@@ -113,16 +142,32 @@ def pose_error(T: Pose, T_ref: Pose) -> tuple[FloatArray, FloatArray]:
     Both poses are of the camera in one common frame; the error is that of the
     relative pose T_ref^-1 T: |t| and the angle of its rotation, in [0, pi].
     """
-    D = invert(T_ref) @ np.asarray(T, dtype=float)
-    trans = np.linalg.norm(D[..., :3, 3], axis=-1)
+    return relative_pose_error(invert(T_ref) @ np.asarray(T, dtype=float))
+
+
+def relative_pose_error(D: Pose) -> tuple[FloatArray, FloatArray]:
+    """``pose_error`` of relative poses D = T_ref^-1 T (..., 4, 4): |t| and the angle of R."""
+    D = np.asarray(D, dtype=float)
+    if D.ndim == 2:
+        # one pair of poses: the same sums on Python floats, a fifth of the numpy calls
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), _ = D.tolist()
+        a, b, c = r21 - r12, r02 - r20, r10 - r01
+        sin = 0.5 * math.sqrt(a * a + b * b + c * c)
+        cos = 0.5 * ((r00 + r11 + r22) - 1.0)
+        return np.float64(math.sqrt(x * x + y * y + z * z)), np.arctan2(sin, cos)
+    t = D[..., :3, 3]
     R = D[..., :3, :3]
     # atan2(sin, cos) of the rotation angle: accurate at every angle, 0 and pi included
-    axis = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
-    )
-    sin = 0.5 * np.linalg.norm(axis, axis=-1)
-    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    axis = (R - R.swapaxes(-1, -2))[..., _AXIS_ROWS, _AXIS_COLS]
+    # |x| as np.linalg.norm(x, axis=-1) computes it, without its wrapper
+    trans = np.sqrt(np.add.reduce(t * t, axis=-1))
+    sin = 0.5 * np.sqrt(np.add.reduce(axis * axis, axis=-1))
+    cos = 0.5 * (R.trace(axis1=-2, axis2=-1) - 1.0)
     return trans, np.arctan2(sin, cos)
+
+
+# (R21 - R12, R02 - R20, R10 - R01): the axis of a rotation matrix times 2 sin(angle)
+_AXIS_ROWS, _AXIS_COLS = [2, 0, 1], [1, 2, 0]
 
 
 def adjoint(T: Pose) -> FloatArray:
