@@ -49,6 +49,8 @@ CONTROLLERS: tuple[str, ...] = tuple(FEATURE_SETS)
 
 POLICY_DEPTH_MODES: tuple[str, ...] = ("estimated", "constant", "desired")
 """Depths an analytic policy may use in L_hat: all from the nominal model."""
+SATURATIONS: tuple[str, ...] = ("clip", "scale")
+"""How an analytic policy brings a twist beyond the unit action back (``AnalyticPolicy``)."""
 
 
 class AnalyticPolicy:
@@ -57,6 +59,10 @@ class AnalyticPolicy:
     Args:
         controller: a name of ``CONTROLLERS`` ("points", "sdelta", "it", ...).
         gain: lambda, 1/s (the twist is -lambda L^+ e in m/s and rad/s).
+        saturation: how a twist beyond the unit action is brought back: "clip" (each
+            component clipped to [-1, 1], which turns the direction) or "scale" (the whole
+            twist scaled down by its largest ratio, keeping the direction: ViSP's
+            ``vpRobot::saturateVelocities``).
         interaction: "current", "desired" or "mean" (see ``vsgym.controllers.IBVS``).
         depth: the depths in L_hat, from the nominal model only: "estimated" (the nominal
             depths at the goal scaled by the apparent size), "constant" (their mean for
@@ -79,6 +85,7 @@ class AnalyticPolicy:
         gain: float = 1.0,
         interaction: str = "current",
         depth: str = "estimated",
+        saturation: str = "clip",
     ) -> None:
         if controller not in FEATURE_SETS:
             raise ValueError(
@@ -89,6 +96,7 @@ class AnalyticPolicy:
         self.interaction = choice("interaction", interaction, INTERACTION_MODES)
         # "true" would read the true depths: an oracle, not a policy
         self.depth = choice("depth", depth, POLICY_DEPTH_MODES)
+        self.saturation = choice("saturation", saturation, SATURATIONS)
         self._ibvs: IBVS | None = None
         self._model: EpisodeModel | None = None
 
@@ -152,7 +160,10 @@ class AnalyticPolicy:
                 f"the {self.name!r} controller gave a non-finite twist {v} for the pixels "
                 f"{uv.tolist()}: its features are degenerate there"
             )
-        action = np.clip(v / m.max_twist, -1.0, 1.0)
+        action = v / m.max_twist
+        if self.saturation == "scale":
+            action = action / max(1.0, float(np.abs(action).max()))
+        action = np.clip(action, -1.0, 1.0)
         if m.zoom is not None:
             new_focal = self._zoom_law(uv[None], np.array([focal]), m.dt)[0]
             rate = (new_focal - focal) / (m.dt * lens.max_rate)
@@ -540,7 +551,8 @@ def make_policy(
         depth: its depths (``POLICY_DEPTH_MODES``).
         model: the zip of "model" or "zoom-agent".
         policy_kwargs: the zoom policy's parameters (e.g. ``{"focal": 1200}`` for
-            "zoom-to", ``{"size_band": (0.6, 0.7)}`` for "heuristic-zoom").
+            "zoom-to", ``{"size_band": (0.6, 0.7)}`` for "heuristic-zoom"), or an analytic
+            controller's ``saturation``.
 
     Raises:
         ValueError: an unknown name, or a policy that does not drive that env.
@@ -584,6 +596,10 @@ def make_policy(
             f"{env_id} takes a correction: controller 'zero' (its base alone) "
             f"or 'model', not {name!r}"
         )
-    if kwargs:
-        raise ValueError(f"policy arguments are for zoom policies, not for {name!r}: {kwargs}")
-    return AnalyticPolicy(name, gain=gain, interaction=interaction, depth=depth)
+    unknown = sorted(set(kwargs) - {"saturation"})
+    if unknown:
+        raise ValueError(
+            f"an analytic controller takes only saturation=clip|scale as a policy argument, "
+            f"got {unknown} for {name!r}"
+        )
+    return AnalyticPolicy(name, gain=gain, interaction=interaction, depth=depth, **kwargs)

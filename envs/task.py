@@ -22,6 +22,7 @@ camera frame x right, y down, z forward.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -259,6 +260,16 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
     Returns:
         A dict of the terms (floats, or arrays for array inputs).
     """
+    if all(np.ndim(x) == 0 for x in (previous_error, error, success, failed, steps_left)):
+        # one env: plain floats (the array path below costs ~25 us, a sixth of a step)
+        floor = PROGRESS_FLOOR
+        return {
+            "progress": PROGRESS_SCALE
+            * (math.log(previous_error + floor) - math.log(error + floor)),
+            "time": -TIME_COST,
+            "success": SUCCESS_REWARD if success else 0.0,
+            "failure": -float(failure_cost(steps_left, failure_penalty)) if failed else 0.0,
+        }
     success, failed = np.asarray(success), np.asarray(failed)
     terms = {
         "progress": progress_potential(error) - progress_potential(previous_error),
@@ -266,8 +277,6 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
         "success": np.where(success, SUCCESS_REWARD, 0.0),
         "failure": np.where(failed, -failure_cost(steps_left, failure_penalty), 0.0),
     }
-    if np.ndim(success) == 0:
-        return {k: float(v) for k, v in terms.items()}
     return terms
 
 

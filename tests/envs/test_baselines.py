@@ -230,3 +230,27 @@ def test_a_model_policy_reads_its_algorithm_from_the_record(tmp_path):
     (tmp_path / "agent.json").write_text(json.dumps({"algo": "dqn"}))
     with pytest.raises(ValueError, match="algo must be one of"):
         _ = ModelPolicy(bare).model
+
+
+def test_scaled_saturation_keeps_the_twist_direction():
+    import gymnasium as gym
+
+    from vsgym.envs.policies import AnalyticPolicy
+
+    env = gym.make("vsgym/PinholeServo-v0", control="kinematic")
+    obs, _ = env.reset(seed=3)
+    slow = AnalyticPolicy("points", gain=0.01)  # far below the unit action: unsaturated
+    slow.reset(env)
+    direction = slow(obs) / np.linalg.norm(slow(obs))
+    fast = AnalyticPolicy("points", gain=30.0, saturation="scale")
+    fast.reset(env)
+    a = fast(obs)
+    assert np.abs(a).max() == pytest.approx(1.0)
+    np.testing.assert_allclose(a / np.linalg.norm(a), direction, atol=1e-5)
+    clipped = AnalyticPolicy("points", gain=30.0)
+    clipped.reset(env)
+    c = clipped(obs)
+    assert np.abs(c / np.linalg.norm(c) - direction).max() > 1e-2  # clipping turns it
+    with pytest.raises(ValueError, match="saturation"):
+        AnalyticPolicy("points", saturation="wrap")
+    env.close()

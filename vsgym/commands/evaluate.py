@@ -90,7 +90,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="zoom policies' parameters, e.g. focal=1200 (zoom-to), size_band=(0.6,0.7) "
-        "zoom_in_margin=0.1 gain=3 (heuristic-zoom), out_margin=0.08 (margin-zoom)",
+        "zoom_in_margin=0.1 gain=3 (heuristic-zoom), out_margin=0.08 (margin-zoom); "
+        "an analytic controller's saturation=scale (the twist scaled down as a whole "
+        "past the unit action, keeping its direction; default clip)",
     )
     p.add_argument(
         "--model",
