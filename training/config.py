@@ -127,13 +127,16 @@ class _Common:
     ``normalize`` (rl-zoo3's key) wraps the training envs in SB3's ``VecNormalize``
     (observations and rewards, with the algorithm's ``gamma``); its statistics are saved
     beside every model zip (``<zip stem>_vecnormalize.pkl``), and the model's evaluations
-    and ``ModelPolicy`` normalize observations with them.
+    and ``ModelPolicy`` normalize observations with them. A mapping (rl-zoo3's form) sets
+    ``norm_obs`` / ``norm_reward``: ``{norm_obs: false}`` normalizes rewards only, which
+    the servo envs' features want (they are scaled already, and the reference pixels are
+    constant in training: normalized, a sub-pixel detector bias would be amplified 1e4x).
     """
 
     n_timesteps: int = _kind("int+", 100_000)
     n_envs: int = _kind("int+", 1)
     policy: str = _kind("policy", "MlpPolicy")
-    normalize: bool = _kind("bool", False)
+    normalize: bool | dict[str, bool] = _kind("normalize", False)
     env_kwargs: dict[str, Any] = _kind("mapping", factory=dict)
     learning_rate: float | str = _kind("schedule", 3e-4)
     batch_size: int = _kind("int+", 64)
@@ -204,6 +207,13 @@ def _check(where: str, key: str, kind: str, value: Any, algo: str) -> Any:
         if not is_num:
             raise _bad(where, key, value, "a number")
         return float(value)
+    if kind == "normalize":
+        if isinstance(value, Mapping):
+            unknown = sorted(set(value) - {"norm_obs", "norm_reward"})
+            if unknown or not all(isinstance(v, bool) for v in value.values()):
+                raise _bad(where, key, value, "true, false or {norm_obs: BOOL, norm_reward: BOOL}")
+            return dict(value)
+        kind = "bool"
     if kind == "bool":
         if isinstance(value, str) and value.lower() in ("true", "false"):
             value = value.lower() == "true"  # YAML's spelling, typed on a command line

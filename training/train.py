@@ -768,7 +768,8 @@ def train(
                     f"{stats} is missing: the resumed run starts new normalization statistics",
                     stacklevel=2,
                 )
-            venv = VecNormalize(venv, gamma=config.gamma)
+            options = config.normalize if isinstance(config.normalize, dict) else {}
+            venv = VecNormalize(venv, gamma=config.gamma, **options)
     from gymnasium.wrappers import RecordEpisodeStatistics
 
     eval_env = RecordEpisodeStatistics(make_env(env_id, **config.env_kwargs))

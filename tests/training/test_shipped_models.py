@@ -9,6 +9,7 @@ import pytest
 
 import vsgym.envs
 from vsgym.envs import MODEL_ENV_IDS, RESIDUAL_ENV_ID
+from vsgym.envs.policies import ModelPolicy
 from vsgym.training.algorithms import algorithm_from_zip, get_algorithm
 from vsgym.training.compare import SHIPPED_MODELS, load_policy_spec, shipped_model
 from vsgym.training.train import EVAL_SEED
@@ -18,7 +19,7 @@ MODELS = sorted((ROOT / "training" / "models").glob("*.zip")) + sorted(
     (ROOT / "envs" / "models").glob("*.zip")
 )
 # the first held-out evaluation episode (seed EVAL_SEED) succeeded in the run's record
-SUCCEEDS = {"residual-points-ppo", "zoom_agent"}
+SUCCEEDS = {"residual-points-ppo", "zoom_agent", "pinhole-ppo", "fisheye-ppo", "zoom-ppo"}
 
 
 def test_every_model_folder_is_covered():
@@ -43,9 +44,14 @@ def test_shipped_model_loads_on_its_id_and_runs_an_episode(path):
     env = gym.make(env_id)
     model = get_algorithm(algo).sb3_class().load(path, env=env, device="cpu")
     obs, info = env.reset(seed=EVAL_SEED)
+    # a model trained with normalize: true sees its observations through its statistics
+    normalized = path.with_name(f"{path.stem}_vecnormalize.pkl").is_file()
+    policy = ModelPolicy(path) if normalized else None
+    if policy is not None:
+        policy.reset(env)
     done, total, steps = False, 0.0, 0
     while not done:
-        action, _ = model.predict(obs, deterministic=True)
+        action = policy(obs) if policy else model.predict(obs, deterministic=True)[0]
         assert env.action_space.contains(action)
         obs, reward, term, trunc, info = env.step(action)
         assert np.isfinite(reward) and env.observation_space.contains(obs)

@@ -534,3 +534,12 @@ def test_a_boolean_override_takes_yaml_spelling():
     assert apply_overrides(config, "ppo", {"normalize": "False"}).normalize is False
     with pytest.raises(ValueError, match="normalize"):
         apply_overrides(config, "ppo", {"normalize": "yes"})
+
+
+def test_normalize_takes_rl_zoo3s_mapping():
+    config = make_config("ppo", {"normalize": {"norm_obs": False}})
+    assert config.normalize == {"norm_obs": False}
+    with pytest.raises(ValueError, match="normalize"):
+        make_config("ppo", {"normalize": {"clip_obs": 5.0}})
+    shipped = load_hyperparams("ppo", "vsgym/PinholeServo-v0")
+    assert shipped.normalize == {"norm_obs": False}  # features are scaled already

@@ -28,7 +28,7 @@ vsgym/PinholeServo-v0: &servo
   n_steps: 128
   batch_size: 1024
   n_epochs: 5
-  normalize: true
+  normalize: {norm_obs: false}  # rewards only: the features are scaled already
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -1.0

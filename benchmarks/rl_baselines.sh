@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The RL baselines of docs/training.md ("Results"), as run on 15 Dec 2026 (2 shared cores):
+# PPO from scratch on the batched env, 3 training seeds per feature servo env; SAC and TQC,
+# one seed on the pinhole env; IBVS on points tuned on training seeds 0-49 (gain x
+# saturation grid); every policy evaluated on the same held-out seeds 20000-20099 of the
+# PyBullet env (velocity control). Then the table: benchmarks/rl_results.py.
+#
+#   bash benchmarks/rl_baselines.sh        (from the repository root, with make .venv/.dev)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+V=.venv/bin
+mkdir -p runs/rl runs/analytic runs/tune runs/detected
+
+for env in PinholeServo FisheyeServo ZoomServo; do
+  for seed in 0 1 2; do
+    $V/vsgym train --env vsgym/$env-v0 --algo ppo --vec batched --seed $seed --log-folder runs/rl \
+      --eval-freq 100000 --eval-episodes 20 --save-freq 250000 --no-progress
+  done
+done
+for seed in 0 1 2; do
+  $V/vsgym train --env vsgym/PinholeServoHard-v0 --algo ppo --vec batched --seed $seed \
+    --timesteps 2000000 --log-folder runs/rl --eval-freq 100000 --eval-episodes 20 \
+    --save-freq 250000 --no-progress
+done
+# off-policy: 16 batched sub-envs, 4 gradient steps per 16 transitions
+for algo in sac tqc; do
+  $V/vsgym train --env vsgym/PinholeServo-v0 --algo $algo --vec batched --n-envs 16 --seed 0 \
+    --timesteps 150000 --log-folder runs/rl --eval-freq 50000 --eval-episodes 20 \
+    --save-freq 50000 --no-progress --set normalize=true --set gradient_steps=4
+done
+
+# the analytic baseline tuned on training seeds: gain x {clip, scale} saturation, 50 episodes
+for env in PinholeServo FisheyeServo ZoomServo PinholeServoHard; do
+  for g in 1 2 3 5 8 12; do
+    $V/vsgym evaluate --env vsgym/$env-v0 --controller points --gain $g --episodes 50 --seed 0 \
+      --json runs/tune/$env-points-g$g.json
+  done
+  for g in 2 3 5 8 12 20; do
+    $V/vsgym evaluate --env vsgym/$env-v0 --controller points --gain $g \
+      --policy-kwargs saturation=scale --episodes 50 --seed 0 \
+      --json runs/tune/$env-points-scale-g$g.json
+  done
+done
+# held-out seeds: the defaults and the tuned choice (the most successes, then the fewest
+# steps: gain 20 with scaled saturation on every env)
+for env in PinholeServo FisheyeServo ZoomServo PinholeServoHard; do
+  for c in points sdelta; do
+    $V/vsgym evaluate --env vsgym/$env-v0 --controller $c --episodes 100 --seed 20000 \
+      --json runs/analytic/$env-$c.json
+  done
+  $V/vsgym evaluate --env vsgym/$env-v0 --controller points --gain 20 \
+    --policy-kwargs saturation=scale --episodes 100 --seed 20000 \
+    --json runs/analytic/$env-points_scale_g20_tuned.json
+done
+# detected features: the pinhole models and the analytic controllers on rendered images
+for k in 1 2 3; do
+  $V/vsgym evaluate --env vsgym/PinholeServo-v0 --model runs/rl/ppo/vsgym-PinholeServo-v0_$k/best_model.zip \
+    --episodes 100 --seed 20000 --env-kwargs feature_source=detected --json runs/detected/ppo-$k.json
+done
+$V/vsgym evaluate --env vsgym/PinholeServo-v0 --controller points --gain 20 \
+  --policy-kwargs saturation=scale --episodes 100 --seed 20000 --env-kwargs feature_source=detected \
+  --json runs/detected/PinholeServo-points_scale_g20_tuned.json
+
+$V/python benchmarks/rl_results.py --runs runs/rl --analytic runs/analytic \
+  --json runs/rl/results.json --markdown runs/rl/results.md
+$V/vsgym plot runs/rl/ppo --out runs/rl/curves.png
