@@ -128,9 +128,10 @@ class _Common:
     (observations and rewards, with the algorithm's ``gamma``); its statistics are saved
     beside every model zip (``<zip stem>_vecnormalize.pkl``), and the model's evaluations
     and ``ModelPolicy`` normalize observations with them. A mapping (rl-zoo3's form) sets
-    ``norm_obs`` / ``norm_reward``: ``{norm_obs: false}`` normalizes rewards only, which
-    the servo envs' features want (they are scaled already, and the reference pixels are
-    constant in training: normalized, a sub-pixel detector bias would be amplified 1e4x).
+    ``VecNormalize``'s ``norm_obs``, ``norm_reward`` and ``epsilon``. The feature servo
+    recipe uses ``{epsilon: 1.0e-4}``: the reference pixels are constant in training, and
+    with the default 1e-8 a sub-pixel detector bias at test time becomes a 1e4x input
+    shift (0/100 successes on detected features); 1e-4 caps the scale at 100x.
     """
 
     n_timesteps: int = _kind("int+", 100_000)
@@ -209,9 +210,15 @@ def _check(where: str, key: str, kind: str, value: Any, algo: str) -> Any:
         return float(value)
     if kind == "normalize":
         if isinstance(value, Mapping):
-            unknown = sorted(set(value) - {"norm_obs", "norm_reward"})
-            if unknown or not all(isinstance(v, bool) for v in value.values()):
-                raise _bad(where, key, value, "true, false or {norm_obs: BOOL, norm_reward: BOOL}")
+            kinds = {"norm_obs": bool, "norm_reward": bool, "epsilon": float}
+            if set(value) - set(kinds) or not all(
+                isinstance(v, kinds[k]) and not (kinds[k] is float and v <= 0)
+                for k, v in value.items()
+            ):
+                raise _bad(
+                    where, key, value,
+                    "true, false or {norm_obs: BOOL, norm_reward: BOOL, epsilon: FLOAT > 0}",
+                )  # fmt: skip
             return dict(value)
         kind = "bool"
     if kind == "bool":

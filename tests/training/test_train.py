@@ -537,9 +537,9 @@ def test_a_boolean_override_takes_yaml_spelling():
 
 
 def test_normalize_takes_rl_zoo3s_mapping():
-    config = make_config("ppo", {"normalize": {"norm_obs": False}})
-    assert config.normalize == {"norm_obs": False}
+    config = make_config("ppo", {"normalize": {"norm_obs": False, "epsilon": 1e-4}})
+    assert config.normalize == {"norm_obs": False, "epsilon": 1e-4}
     with pytest.raises(ValueError, match="normalize"):
         make_config("ppo", {"normalize": {"clip_obs": 5.0}})
     shipped = load_hyperparams("ppo", "vsgym/PinholeServo-v0")
-    assert shipped.normalize == {"norm_obs": False}  # features are scaled already
+    assert shipped.normalize == {"epsilon": 1e-4}  # constant inputs scaled 100x at most

@@ -28,7 +28,7 @@ vsgym/PinholeServo-v0: &servo
   n_steps: 128
   batch_size: 1024
   n_epochs: 5
-  normalize: {norm_obs: false}  # rewards only: the features are scaled already
+  normalize: {epsilon: 1.0e-4}  # constant inputs (reference pixels) scaled 100x at most
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -1.0
