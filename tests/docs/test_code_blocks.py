@@ -56,7 +56,7 @@ def run(cmd, cwd, timeout=600):
 
 def make_demo(tmp_path):
     # the demo's own recipe (not its venv bootstrap), run for real into an empty folder
-    recipe = run("make -n -o .venv/.envs demo", ROOT)
+    recipe = run("make --no-print-directory -n -o .venv/.envs demo", ROOT)  # nested in make test
     assert recipe.count(".venv/bin/vsgym") == 2, recipe
     run(recipe.replace(".venv/bin/", f"{BIN}/"), tmp_path)
     assert (tmp_path / "runs/demo/summary.json").is_file()
@@ -66,7 +66,7 @@ def make_demo(tmp_path):
 
 def make_test(tmp_path):
     # running the suite inside itself is out; its recipe is ruff and pytest
-    recipe = run("make -n -o .venv/.dev test", ROOT)
+    recipe = run("make --no-print-directory -n -o .venv/.dev test", ROOT)
     assert ".venv/bin/ruff check ." in recipe and ".venv/bin/pytest" in recipe, recipe
 
 
