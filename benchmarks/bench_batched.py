@@ -13,36 +13,18 @@ Needs panda-gym in the same environment (``make bench`` builds .venv-bench with 
 """
 
 import argparse
-import json
 import os
 import time
 
 import gymnasium as gym
 import numpy as np
+from bench_envs import PROTOCOLS, steps_per_second  # the same single-env protocol
 
 import vsgym.envs  # noqa: F401
+from vsgym.io import write_json
 
 ENV_ID = "vsgym/PinholeServo-v0"
-PROTOCOLS = {"small": 0.05, "uniform": 1.0}
 SIZES = (1, 64, 1024)
-
-
-def single_rate(env_id, kwargs, scale, steps, repeats, seed=0):
-    """Steps/s of one env through ``gym.make``, resets included (best of ``repeats``)."""
-    env = gym.make(env_id, **kwargs)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-scale, scale, (steps,) + env.action_space.shape).astype(np.float32)
-    best = 0.0
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for a in actions:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
-        best = max(best, steps / (time.perf_counter() - t0))
-    env.close()
-    return best
 
 
 def batched_rate(n, scale, steps, repeats, seed=0, **kwargs):
@@ -74,10 +56,12 @@ def main():
     out = {"load_average": os.getloadavg(), "rates": {}, "ratios": {}}
     rates = out["rates"]
     for proto, scale in PROTOCOLS.items():
-        rates[f"panda/{proto}"] = single_rate("PandaReach-v3", {}, scale, args.steps, args.repeats)
+        rates[f"panda/{proto}"] = steps_per_second(
+            "PandaReach-v3", {}, args.steps, proto, repeats=args.repeats
+        )
         for control in ("velocity", "kinematic"):
-            rates[f"pybullet-{control}/{proto}"] = single_rate(
-                ENV_ID, {"control": control}, scale, args.steps, args.repeats
+            rates[f"pybullet-{control}/{proto}"] = steps_per_second(
+                ENV_ID, {"control": control}, args.steps, proto, repeats=args.repeats
             )
         for n in SIZES:
             steps = args.steps if n == 1 else max(args.steps, args.batched_steps * n // 1024)
@@ -107,9 +91,7 @@ def main():
                 f"   {rate / kin:6.1f}x kinematic   {rate / vel:6.1f}x velocity"
             )
     if args.json:
-        os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        write_json(args.json, out)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ for the same seed). Wall times are printed beside them.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -23,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 import vsgym.envs  # noqa: F401
+from vsgym.io import write_json
 
 EVAL_SEED = 10_000  # vsgym.training.train.EVAL_SEED
 
@@ -172,9 +172,7 @@ def main():
     paired = np.array([out["batched"][2], out["kinematic"][2], out["velocity"][2]])
     print(f"  same outcome batched vs kinematic: {np.mean(paired[0] == paired[1]):.2f}")
     if args.json:
-        os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        write_json(args.json, out)
 
 
 if __name__ == "__main__":
