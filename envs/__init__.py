@@ -124,5 +124,21 @@ ZOOM_CONTROL_FAST_ID = _register_variant(
 rendering): the training env of the shipped zoom agent ``envs/models/zoom_agent.zip``
 (evaluated on rendered images, ``vsgym/ZoomControl-v0``)."""
 
-MODEL_ENV_IDS: tuple[str, ...] = (RESIDUAL_ERROR_GAIN_ID, RESIDUAL_NO_BASE_ID, ZOOM_CONTROL_FAST_ID)
+PIXEL_ENV_ID = _register_variant(
+    "vsgym/PinholeServoPixels-v0",
+    "vsgym/PinholeServo-v0",
+    obs_mode="image",
+    obs_image_size=(84, 84),
+    difficulty=0.5,
+)
+"""The pinhole servo env seen as 84x84 RGB images (resized from the rendered 128x128
+image), at half the default start displacement: the env of the pixel-based (CNN)
+agent."""
+
+MODEL_ENV_IDS: tuple[str, ...] = (
+    RESIDUAL_ERROR_GAIN_ID,
+    RESIDUAL_NO_BASE_ID,
+    ZOOM_CONTROL_FAST_ID,
+    PIXEL_ENV_ID,
+)
 """The variants registered for shipped models (``vsgym train`` and ``evaluate`` take them)."""

@@ -346,7 +346,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             self._f = np.clip(self._f + rate * self.dt, lens.f_min, lens.f_max)
         self._steps += 1
         uv, visible = self._measure(self._T, self._f)
-        e = self._feature_error(uv, visible)
+        e = self._feature_error(uv, visible, self._f)
         t_err, r_err = self._pose_errors(self._T)
         success = (t_err < self.task.success_translation) & (r_err < self.task.success_rotation)
         lost = ~visible.all(axis=1)
@@ -383,7 +383,7 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         f = np.full(len(idx), self.camera0.f)
         self._T[idx], self._f[idx], self._steps[idx] = T, f, 0
         uv, visible = self._measure(T, f)
-        e = self._feature_error(uv, visible)
+        e = self._feature_error(uv, visible, f)
         self._e_prev[idx] = e
         t_err, r_err = self._pose_errors(T)
         no = np.zeros(len(idx), dtype=bool)
@@ -522,8 +522,14 @@ class BatchedServoEnv(gym.vector.VectorEnv):
         x, y, fk = m[..., 0], m[..., 1], f[:, None]
         return np.stack([fk * (x + cam.skew * y) + cam.u0, cam.aspect * fk * y + cam.v0], -1)
 
-    def _feature_error(self, uv: np.ndarray, visible: np.ndarray) -> np.ndarray:
-        """``task.feature_error`` per sub-env: mean over visible points, 2 if none."""
+    def _feature_error(self, uv: np.ndarray, visible: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """``task.feature_error`` per sub-env: mean over visible points, 2 if none.
+
+        With zoom, the pixels are rescaled to the reference focal first (as there).
+        """
+        if self.lens is not None:
+            centre = np.array([self.camera0.u0, self.camera0.v0])
+            uv = centre + (uv - centre) * (self.camera0.f / f)[:, None, None]
         with np.errstate(invalid="ignore"):
             r = (uv - self.uv_star) / self._size
             d = np.sqrt(np.einsum("...i,...i->...", r, r))

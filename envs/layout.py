@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from vsgym._checks import choice
+from vsgym._checks import choice, positive_int
 
 __all__ = [
     "ObservationLayout",
@@ -32,6 +32,7 @@ __all__ = [
     "scaled_pixels",
     "pixels_from_scaled",
     "FeatureObservation",
+    "resized_image",
 ]
 
 
@@ -159,13 +160,30 @@ class FeatureObservation:
         n_points: number of target points.
         mode: "features", "image" or "dict".
         camera: the true camera at the start (image size, zoom lens).
+        image_size: (width, height) of the image observation, px: the rendered image
+            resized (``resized_image``); None keeps the camera's size.
+
+    Raises:
+        ValueError: ``image_size`` with ``mode="features"``, or not two positive ints.
     """
 
-    def __init__(self, n_points: int, mode: str, camera) -> None:
+    def __init__(self, n_points: int, mode: str, camera, image_size=None) -> None:
         self.mode = choice("obs_mode", mode, ("features", "image", "dict"))
         self.layout = servo_layout(n_points)
         self.needs_image = mode != "features"
         w, h = camera.width, camera.height
+        self.image_size = None
+        if image_size is not None:
+            if mode == "features":
+                raise ValueError(
+                    f"obs_image_size={image_size!r} needs obs_mode 'image' or 'dict', "
+                    "got 'features'"
+                )
+            if len(image_size) != 2:
+                raise ValueError(f"obs_image_size must be (width, height), got {image_size!r}")
+            w, h = (positive_int("obs_image_size", x) for x in image_size)
+            if (w, h) != (camera.width, camera.height):
+                self.image_size = (w, h)
         feat_space = self.layout.space()
         img_space = spaces.Box(0, 255, (h, w, 3), dtype=np.uint8)
         self.space = {
@@ -195,6 +213,22 @@ class FeatureObservation:
         )
         if self.mode == "features":
             return feats
+        image = m.image if self.image_size is None else self.resize(m.image)
         if self.mode == "image":
-            return m.image
-        return {"features": feats, "image": m.image}
+            return image
+        return {"features": feats, "image": image}
+
+    def resize(self, image: np.ndarray) -> np.ndarray:
+        """An RGB image resized to the observation's ``image_size``."""
+        return resized_image(image, self.image_size)
+
+
+def resized_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """An (H, W, 3) uint8 image resized to ``size`` (width, height) with a box filter.
+
+    Each output pixel is the area-weighted mean of the input pixels it covers (Pillow's
+    BOX filter), so a sub-pixel motion still shows as grey levels.
+    """
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(image).resize(size, Image.Resampling.BOX))

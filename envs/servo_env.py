@@ -179,7 +179,9 @@ class ServoEnv(gym.Env, EzPickle):
     **Reward** (``vsgym.envs.task.servo_reward``; each term in ``info["reward_terms"]``):
     ``progress``, 3 x the decrease of log(feature error + 0.001) over the step (feature
     error: mean distance between current and reference points in normalized image
-    units, the size of the image; 2 with no point in view); ``time``, -0.01 per step;
+    units, the size of the image; 2 with no point in view; with zoom, the current pixels
+    rescaled to the reference image's focal first, so that zooming cannot stand in for
+    an approach); ``time``, -0.01 per step;
     ``success``, +10; ``failure`` when a point is lost or a joint reaches its limit:
     -(``failure_penalty`` + 22.8 + 0.01 x the steps left to the horizon). The progress
     is potential-based shaping, so a policy cannot farm it; the failure cost exceeds
@@ -213,6 +215,8 @@ class ServoEnv(gym.Env, EzPickle):
         xi: unified-model parameter of the fisheye.
         feature_source: "true", "detected" or "raster".
         obs_mode: "features", "image" or "dict".
+        obs_image_size: (width, height) of the image observation, px, resized from the
+            rendered image (e.g. (84, 84) for a CNN policy); None: the camera's size.
         difficulty: scale of the random start displacement.
         start_rotation: largest start rotation (tilt, tilt, roll), deg, times
             ``difficulty``.
@@ -264,6 +268,7 @@ class ServoEnv(gym.Env, EzPickle):
         xi: float = 1.71,
         feature_source: FeatureSource = "true",
         obs_mode: ObsMode = "features",
+        obs_image_size: tuple[int, int] | None = None,
         difficulty: float = 1.0,
         start_rotation: tuple[float, float, float] = (10.0, 10.0, 30.0),
         pixel_noise: float = 0.0,
@@ -300,7 +305,7 @@ class ServoEnv(gym.Env, EzPickle):
             sensor,
             task,
             TwistAction(max_twist, zoom),
-            lambda cam: FeatureObservation(task.n_points, obs_mode, cam),
+            lambda cam: FeatureObservation(task.n_points, obs_mode, cam, obs_image_size),
             control=control,
             render_mode=render_mode,
             render_view=render_view,

@@ -193,10 +193,25 @@ class Outcome:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def feature_error(uv: np.ndarray, visible: np.ndarray, uv_star: np.ndarray, camera) -> float:
-    """Mean distance of the visible points to the reference, in image sizes (2 if none)."""
+def feature_error(
+    uv: np.ndarray,
+    visible: np.ndarray,
+    uv_star: np.ndarray,
+    camera,
+    reference_focal: float | None = None,
+) -> float:
+    """Mean distance of the visible points to the reference, in image sizes (2 if none).
+
+    With ``reference_focal`` (a zoom camera; the focal of the reference image), the
+    current pixels are first rescaled about the principal point to that focal: zooming
+    scales the image as an approach does, so without it a zoom plus a wrong distance
+    would match the reference image far from the goal pose.
+    """
     if not visible.any():
         return 2.0
+    if reference_focal is not None and camera.f != reference_focal:
+        centre = np.array([camera.u0, camera.v0])
+        uv = centre + (uv - centre) * (reference_focal / camera.f)
     size = np.array([camera.width, camera.height], dtype=float)
     d = np.linalg.norm((uv[visible] - uv_star[visible]) / size, axis=-1)
     return float(np.mean(d))
@@ -432,7 +447,9 @@ class ServoTask:
             if state.joint_limit
             else None
         )
-        feat_err = feature_error(m.uv, m.visible, state.uv_star, state.sensor.camera)
+        feat_err = feature_error(
+            m.uv, m.visible, state.uv_star, state.sensor.camera, state.sensor.camera0.f
+        )
         failed = reason in ("lost_features", "joint_limit")
         terms = self.reward(state, feat_err, success, failed)
         ended = reason is not None
@@ -555,7 +572,9 @@ class MovingTargetTask(ServoTask):
             if success
             else None
         )
-        feat_err = feature_error(m.uv, m.visible, state.uv_star, state.sensor.camera)
+        feat_err = feature_error(
+            m.uv, m.visible, state.uv_star, state.sensor.camera, state.sensor.camera0.f
+        )
         failed = reason in ("lost_features", "joint_limit")
         terms = self.reward(state, feat_err, success, failed)
         info = {

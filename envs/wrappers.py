@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from vsgym._checks import finite_scalar
+from vsgym.envs.layout import resized_image
 
 __all__ = ["ResidualAction", "ResizeImage"]
 
@@ -136,6 +137,8 @@ class ResidualAction(gym.Wrapper):
 class ResizeImage(gym.ObservationWrapper):
     """The image of an "image" or "dict" observation resized to ``size`` (box filter).
 
+    ``vsgym.envs.layout.resized_image``, as the servo envs' ``obs_image_size`` does.
+
     Args:
         env: an env whose observation is an image ``Box`` (H, W, 3) uint8 or a ``Dict``
             holding one under "image".
@@ -163,9 +166,7 @@ class ResizeImage(gym.ObservationWrapper):
             raise TypeError(f"ResizeImage needs an image observation, got {space}")
 
     def _resize(self, image: np.ndarray) -> np.ndarray:
-        from PIL import Image
-
-        return np.asarray(Image.fromarray(image).resize(self.size, Image.Resampling.BOX))
+        return resized_image(image, self.size)
 
     def observation(self, observation):
         """The observation with its image resized."""

@@ -79,7 +79,8 @@ class Reference:
             visible=visible.astype(float),
             focal=focal,
         )
-        return obs, uv, visible, feature_error(uv, visible, self.uv_star, cam)
+        # with zoom, the error at the reference focal (a zoom cannot fake an approach)
+        return obs, uv, visible, feature_error(uv, visible, self.uv_star, cam, self.cam0.f)
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=float), -1, 1)

@@ -259,3 +259,36 @@ def test_resize_image_gives_the_smaller_image(obs_mode):
         ResizeImage(gym.make("vsgym/PinholeServo-v0"))
     with pytest.raises(ValueError, match="two positive integers"):
         ResizeImage(gym.make("vsgym/PinholeServo-v0", obs_mode="image"), (0, 5))
+
+
+def test_obs_image_size_is_the_rendered_image_resized():
+    env = gym.make("vsgym/PinholeServo-v0", obs_mode="image", obs_image_size=(84, 84), **FAST)
+    wrapped = ResizeImage(gym.make("vsgym/PinholeServo-v0", obs_mode="image", **FAST), (84, 84))
+    obs, _ = env.reset(seed=3)
+    ref, _ = wrapped.reset(seed=3)
+    assert obs.shape == (84, 84, 3) and env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs, ref)
+    action = np.full(6, 0.3)
+    obs, *_ = env.step(action)
+    ref, *_ = wrapped.step(action)
+    np.testing.assert_array_equal(obs, ref)
+    env.close()
+    wrapped.close()
+    with pytest.raises(ValueError, match="needs obs_mode"):
+        gym.make("vsgym/PinholeServo-v0", obs_image_size=(84, 84))
+    with pytest.raises(ValueError, match="must be > 0"):
+        gym.make("vsgym/PinholeServo-v0", obs_mode="image", obs_image_size=(0, 84))
+
+
+def test_the_pixel_id_passes_both_env_checkers():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from vsgym.envs import PIXEL_ENV_ID
+
+    env = gym.make(PIXEL_ENV_ID)
+    assert env.observation_space.shape == (84, 84, 3)
+    assert env.unwrapped.task.difficulty == 0.5
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped)
+    env.close()

@@ -75,3 +75,24 @@ def test_servo_reward_bound_holds_for_every_carry_on():
     np.testing.assert_allclose(terms["failure"], [0.0, -failure_cost(5)])
     np.testing.assert_allclose(terms["success"], [10.0, 0.0])
     assert failure_cost(0, 0.0) == pytest.approx(3.0 * np.log(2.001 / 0.001))
+
+
+def test_a_zoom_cannot_stand_in_for_the_approach():
+    """Backed off k times along the axis and zoomed in k times, the image equals the
+    reference: the feature error of the reward, taken at the reference focal, does not."""
+    from vsgym.cameras import PinholeCamera, ZoomLens
+    from vsgym.envs.task import feature_error
+
+    lens = ZoomLens(100.0, 1000.0)
+    cam0 = PinholeCamera(200.0, 64.0, 64.0, 128, 128, zoom=lens)
+    X = np.array([[-0.05, -0.05, 0.3], [0.05, -0.05, 0.3], [0.05, 0.05, 0.3], [-0.05, 0.05, 0.3]])
+    uv_star, _ = cam0.project(X)
+    k, seen = 2.0, np.ones(4, bool)
+    zoomed = cam0.with_focal(k * cam0.f)
+    uv, _ = zoomed.project(X * [1, 1, k])
+    np.testing.assert_allclose(uv, uv_star, atol=1e-9)  # the image cannot tell
+    assert feature_error(uv, seen, uv_star, zoomed) == pytest.approx(0.0, abs=1e-12)
+    assert feature_error(uv, seen, uv_star, zoomed, cam0.f) > 0.1
+    # at the goal pose the zoom alone changes nothing once rescaled
+    uv_goal, _ = zoomed.project(X)
+    assert feature_error(uv_goal, seen, uv_star, zoomed, cam0.f) == pytest.approx(0, abs=1e-12)

@@ -69,13 +69,14 @@ def event_files(run_dir):
 
 
 def test_packaged_hyperparams_load_for_every_env_and_algo():
-    from vsgym.envs import ENV_IDS, MODEL_ENV_IDS
+    from vsgym.envs import ENV_IDS, MODEL_ENV_IDS, PIXEL_ENV_ID
 
     assert ALGOS == ("ppo", "sac", "tqc")
     for algo in ALGOS:
         for env_id in ENV_IDS + MODEL_ENV_IDS:
             config = load_hyperparams(algo, env_id)
-            assert config.n_timesteps > 0 and config.policy == "MlpPolicy"
+            policy = "CnnPolicy" if env_id == PIXEL_ENV_ID else "MlpPolicy"  # images: a CNN
+            assert config.n_timesteps > 0 and config.policy == policy
             assert "policy_kwargs" in model_kwargs(config)
             assert config.env_kwargs == {}  # `train --env X` trains gym.make(X)
 

@@ -42,6 +42,22 @@ vsgym/FisheyeServo-v0:
 vsgym/PinholeServoHard-v0:
   <<: *servo
 
+# the pixel-based agent: NatureCNN on 84x84 images, 8 PyBullet envs (rendering); images
+# are not normalized (SB3 scales them to [0, 1]), rewards are
+vsgym/PinholeServoPixels-v0:
+  <<: *default
+  n_timesteps: 100000
+  n_envs: 8
+  policy: CnnPolicy
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 3
+  learning_rate: 2.5e-4
+  normalize: {norm_obs: false, norm_reward: true}
+  policy_kwargs:
+    net_arch: [64]
+    log_std_init: -1.0
+
 # the zoom agent shipped in vsgym/envs/models/ (README: "Learned zoom control"), trained
 # on the fast detection path
 vsgym/ZoomControlFast-v0: &zoom

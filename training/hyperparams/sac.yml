@@ -52,3 +52,10 @@ vsgym/ResidualServoErrorGain-v0: &residual
 
 vsgym/ResidualServo-v0:
   <<: *residual
+
+# the pixel env: a CNN on 84x84x3 images; a smaller buffer (50k transitions, about
+# 2 GB with the next observations)
+vsgym/PinholeServoPixels-v0:
+  <<: *default
+  policy: CnnPolicy
+  buffer_size: 50000

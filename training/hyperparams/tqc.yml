@@ -31,3 +31,10 @@ vsgym/ZoomServo-v0:
 
 vsgym/FisheyeServo-v0:
   <<: *default
+
+# the pixel env: a CNN on 84x84x3 images; a smaller buffer (50k transitions, about
+# 2 GB with the next observations)
+vsgym/PinholeServoPixels-v0:
+  <<: *default
+  policy: CnnPolicy
+  buffer_size: 50000
