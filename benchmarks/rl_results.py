@@ -1,15 +1,16 @@
 """The RL baselines table: trained runs beside the analytic controllers, same held-out seeds.
 
-    python benchmarks/rl_results.py --runs runs/rl --analytic runs/analytic \
+    python benchmarks/rl_results.py --runs runs/rl [runs/rl-zoom ...] --analytic runs/analytic \
         [--json runs/rl/results.json] [--markdown runs/rl/results.md]
 
-Reads every run folder under ``--runs`` (``vsgym train``'s ``final_evaluation.json``: the
-best checkpoint, selected by held-out success on seeds 10000+, evaluated on seeds
-20000-20099 of the PyBullet env) and every ``vsgym evaluate`` JSON under ``--analytic``
-(the same seeds). Per env and algorithm: success rate, mean +- std over training seeds;
-median final translation error and median steps to success (medians of the seeds'
-medians); training steps and wall time. Per analytic controller: success with its
-Wilson interval, the same medians; its label is the JSON file's name after "ENV-".
+Reads every run folder under the ``--runs`` folders (``vsgym train``'s
+``final_evaluation.json``: the best checkpoint, selected by held-out success on seeds
+10000+, evaluated on seeds 20000-20099 of the PyBullet env) and every ``vsgym evaluate``
+JSON under ``--analytic`` (the same seeds). Per env and algorithm: success rate, mean +-
+std over training seeds; median final translation error and median steps to success
+(medians of the seeds' medians); training steps and wall time. Per analytic controller:
+success with its Wilson interval, the same medians; its label is the JSON file's name
+after "ENV-".
 """
 
 from __future__ import annotations
@@ -25,25 +26,31 @@ import yaml
 from vsgym.io import atomic_write, write_json
 
 
-def _runs(root: Path) -> dict[tuple[str, str], list[dict]]:
+def seed_result(run: Path) -> dict:
+    """One run folder's training seed and held-out result (its best checkpoint)."""
+    args = yaml.safe_load((run / "args.yml").read_text())
+    record = json.loads((run / "best_model.json").read_text())
+    doc = json.loads((run / "final_evaluation.json").read_text())
+    return {
+        "run": str(run),
+        "env": args["env"],
+        "algo": args["algo"],
+        "seed": args["seed"],
+        "success_rate": doc["success_rate"],
+        "median_translation_mm": 1000 * doc["final_translation_error_m"]["median"],
+        "median_steps": (doc["steps_to_converge"] or {}).get("median"),
+        "timesteps": record["timesteps"],  # the run's budget
+        "best_at": record["timesteps_trained"],  # the selected checkpoint
+        "wall_time_s": record["wall_time_s"],
+    }
+
+
+def _runs(roots: list[Path]) -> dict[tuple[str, str], list[dict]]:
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
-    for final in sorted(root.glob("*/*/final_evaluation.json")):
-        run = final.parent
-        args = yaml.safe_load((run / "args.yml").read_text())
-        record = json.loads((run / "best_model.json").read_text())
-        doc = json.loads(final.read_text())
-        groups[(args["env"], args["algo"])].append(
-            {
-                "run": str(run),
-                "seed": args["seed"],
-                "success_rate": doc["success_rate"],
-                "median_translation_mm": 1000 * doc["final_translation_error_m"]["median"],
-                "median_steps": (doc["steps_to_converge"] or {}).get("median"),
-                "timesteps": record["timesteps"],  # the run's budget
-                "best_at": record["timesteps_trained"],  # the selected checkpoint
-                "wall_time_s": record["wall_time_s"],
-            }
-        )
+    for root in roots:
+        for final in sorted(root.glob("*/*/final_evaluation.json")):
+            result = seed_result(final.parent)
+            groups[(result["env"], result["algo"])].append(result)
     return groups
 
 
@@ -77,7 +84,7 @@ def _fmt(v, digits=1):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs", type=Path, default=Path("runs/rl"))
+    ap.add_argument("--runs", type=Path, nargs="+", default=[Path("runs/rl")])
     ap.add_argument("--analytic", type=Path, default=Path("runs/analytic"))
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--markdown", type=Path, default=None)
