@@ -61,6 +61,41 @@ $V/vsgym evaluate --env vsgym/PinholeServo-v0 --controller points --gain 20 \
   --policy-kwargs saturation=scale --episodes 100 --seed 20000 --env-kwargs feature_source=detected \
   --json runs/detected/PinholeServo-points_scale_g20_tuned.json
 
-$V/python benchmarks/rl_results.py --runs runs/rl --analytic runs/analytic \
-  --json runs/rl/results.json --markdown runs/rl/results.md
+# (the ZoomServo-v0 rows of the table come from this loop run again on the reward taken at
+# the reference focal, into runs/rl-zoomfix: the first loop's ZoomServo runs predate it)
+$V/python benchmarks/ship_model.py runs/rl-zoomfix/ppo/vsgym-ZoomServo-v0_{1,2,3} --name zoom-ppo
+
+# a tighter training tolerance (1 mm / 0.25 deg), evaluated at the env's own (2 mm / 0.5 deg)
+mkdir -p runs/rl-tight runs/tight-eval
+for seed in 0 1 2; do
+  $V/vsgym train --env vsgym/PinholeServo-v0 --algo ppo --vec batched --seed $seed --timesteps 1500000 \
+    --env-kwargs success_translation=0.001 success_rotation=0.25 --log-folder runs/rl-tight \
+    --eval-freq 250000 --eval-episodes 20 --save-freq 500000 --no-progress
+done
+for k in 1 2 3; do
+  M=runs/rl-tight/ppo/vsgym-PinholeServo-v0_$k/best_model.zip
+  $V/vsgym evaluate --env vsgym/PinholeServo-v0 --model $M --episodes 100 --seed 20000 \
+    --json runs/tight-eval/true-$k.json
+  $V/vsgym evaluate --env vsgym/PinholeServo-v0 --model $M --episodes 100 --seed 20000 \
+    --env-kwargs feature_source=detected --json runs/tight-eval/detected-$k.json
+done
+
+# the pixel agent (CnnPolicy on 84x84 images, 8 PyBullet envs), the hard id with a longer
+# horizon of discount, and the off-policy algorithms with smaller networks
+mkdir -p runs/pix runs/rl-hard2 runs/rl-offpolicy
+$V/vsgym train --env vsgym/PinholeServoPixels-v0 --algo ppo --seed 0 --log-folder runs/pix \
+  --eval-freq 25000 --eval-episodes 10 --save-freq 25000 --no-progress
+$V/vsgym train --env vsgym/PinholeServoHard-v0 --algo ppo --vec batched --seed 0 --timesteps 4000000 \
+  --set gamma=0.995 --log-folder runs/rl-hard2 --eval-freq 500000 --eval-episodes 20 \
+  --save-freq 1000000 --no-progress
+for algo in sac tqc; do
+  extra=""; [ $algo = tqc ] && extra="--set policy_kwargs.n_critics=2"
+  $V/vsgym train --env vsgym/PinholeServo-v0 --algo $algo --vec batched --n-envs 16 --seed 0 \
+    --timesteps 200000 --log-folder runs/rl-offpolicy --set normalize=true --set gradient_steps=8 \
+    --set learning_starts=10000 --set "policy_kwargs.net_arch=[128,128]" $extra \
+    --eval-freq 50000 --eval-episodes 20 --save-freq 50000 --no-progress
+done
+
+$V/python benchmarks/rl_results.py --runs runs/rl runs/rl-zoomfix runs/pix runs/rl-hard2 runs/rl-offpolicy \
+  --analytic runs/analytic --json runs/rl/results.json --markdown runs/rl/results.md
 $V/vsgym plot runs/rl/ppo --out runs/rl/curves.png

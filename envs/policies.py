@@ -450,6 +450,8 @@ class ModelPolicy:
         for what in ("observation", "action"):
             mine = getattr(self.model, f"{what}_space").shape
             theirs = getattr(env, f"{what}_space").shape
+            if what == "observation" and len(theirs) == 3 and mine == (theirs[2], *theirs[:2]):
+                continue  # an image model sees (C, H, W): SB3's predict transposes (H, W, C)
             if mine != theirs:
                 spec = getattr(env, "spec", None)
                 env_name = f"the env {spec.id}" if spec is not None else "the env"

@@ -91,3 +91,22 @@ def test_evaluate_runs_any_model_without_controller(zips, tmp_path, capsys):
         main(["evaluate", "--env", "vsgym/ResidualServoErrorGain-v0", "--model",
               str(zips["a2c"]), "--episodes", "1"])  # fmt: skip
     assert exc.value.code == 2 and "expects observations of shape" in capsys.readouterr().err
+
+
+def test_a_cnn_model_evaluates_on_the_pixel_env(tmp_path):
+    """SB3 trains image models on (C, H, W) and transposes (H, W, C) observations itself."""
+    from stable_baselines3 import PPO
+
+    from vsgym.envs import PIXEL_ENV_ID
+
+    env = make_env(PIXEL_ENV_ID, control="kinematic", horizon=3)
+    model = PPO("CnnPolicy", env, n_steps=8, batch_size=8, device="cpu", seed=0,
+                policy_kwargs={"features_extractor_kwargs": {"features_dim": 16}})  # fmt: skip
+    assert model.observation_space.shape == (3, 84, 84)
+    model.save(tmp_path / "cnn.zip")
+    env.close()
+    out = tmp_path / "cnn.json"
+    argv = ["evaluate", "--env", PIXEL_ENV_ID, "--model", str(tmp_path / "cnn.zip"),
+            "--episodes", "1", "--env-kwargs", "control=kinematic", "horizon=3", "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads(out.read_text())["episodes"] == 1
