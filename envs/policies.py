@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vsgym._checks import choice, finite_scalar
+from vsgym._checks import choice, finite_scalar, positive_int
 from vsgym.cameras import ZoomLens
 from vsgym.controllers import FEATURE_SETS, IBVS, INTERACTION_MODES, make_features
 from vsgym.envs.layout import pixels_from_scaled
@@ -404,6 +404,10 @@ class ModelPolicy:
     Args:
         model: path of an SB3 model zip.
         deterministic: use the mean action (the evaluation convention).
+        threads: torch threads of this process, set when the model loads (default 1: one
+            observation at a time gains nothing from more, and in evaluation workers on a
+            busy machine they wait on each other: a CNN ran 30x slower); None leaves
+            torch's setting.
 
     Raises:
         FileNotFoundError: ``model`` does not exist.
@@ -411,12 +415,15 @@ class ModelPolicy:
 
     name = "model"
 
-    def __init__(self, model: str | Path, *, deterministic: bool = True) -> None:
+    def __init__(
+        self, model: str | Path, *, deterministic: bool = True, threads: int | None = 1
+    ) -> None:
         path = Path(model)
         if not path.is_file():
             raise FileNotFoundError(f"no {self.name} model at {path}")
         self.path = path
         self.deterministic = deterministic
+        self.threads = None if threads is None else positive_int("threads", threads)
         self._model = None
         self._norm = None
 
@@ -438,6 +445,10 @@ class ModelPolicy:
         if self._model is None:
             from vsgym.training.algorithms import load_model, load_normalization
 
+            if self.threads is not None:
+                import torch
+
+                torch.set_num_threads(self.threads)
             self._norm = load_normalization(self.path)  # VecNormalize statistics, if any
             self._model = load_model(self.path, algo=self.algorithm)
         return self._model

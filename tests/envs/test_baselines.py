@@ -213,6 +213,23 @@ def test_the_zoom_study_knows_every_zoom_policy():
     assert DEFAULT_POLICIES == ZOOM_POLICIES
 
 
+def test_a_model_policy_infers_on_one_torch_thread_unless_told():
+    import torch
+
+    from vsgym.envs.policies import ZOOM_AGENT_MODEL, ModelPolicy
+
+    threads = torch.get_num_threads()
+    try:
+        _ = ModelPolicy(ZOOM_AGENT_MODEL, threads=None).model
+        assert torch.get_num_threads() == threads  # left as it was
+        _ = ModelPolicy(ZOOM_AGENT_MODEL).model
+        assert torch.get_num_threads() == 1  # inference on one thread by default
+    finally:
+        torch.set_num_threads(threads)
+    with pytest.raises(ValueError, match="threads must be > 0"):
+        ModelPolicy(ZOOM_AGENT_MODEL, threads=0)
+
+
 def test_a_model_policy_reads_its_algorithm_from_the_record(tmp_path):
     import json
     import shutil

@@ -106,7 +106,7 @@ def test_a_cnn_model_evaluates_on_the_pixel_env(tmp_path):
     model.save(tmp_path / "cnn.zip")
     env.close()
     out = tmp_path / "cnn.json"
-    argv = ["evaluate", "--env", PIXEL_ENV_ID, "--model", str(tmp_path / "cnn.zip"),
-            "--episodes", "1", "--env-kwargs", "control=kinematic", "horizon=3", "--json", str(out)]  # fmt: skip
+    argv = ["evaluate", "--env", PIXEL_ENV_ID, "--model", str(tmp_path / "cnn.zip"), "--episodes",
+            "1", "--env-kwargs", "control=kinematic", "horizon=3", "--json", str(out)]  # fmt: skip
     assert main(argv) == 0
     assert json.loads(out.read_text())["episodes"] == 1
