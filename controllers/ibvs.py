@@ -27,6 +27,8 @@ __all__ = [
     "DEPTH_MODES",
     "PINV_THRESHOLD",
     "MIN_POINT_DISTANCE",
+    "pseudo_inverse",
+    "pseudo_inverse_apply",
 ]
 
 PINV_THRESHOLD = 1e-6
@@ -34,6 +36,11 @@ PINV_THRESHOLD = 1e-6
 L_hat^+ (as ViSP's ``vpServo::setPseudoInverseThreshold``, whose default it is). NumPy's
 default (1e-15 * size) inverts a nearly singular matrix: four points 1e-9 px apart gave
 a twist of 7e10."""
+
+NORMAL_EQUATIONS_MAX_COND = 1e6
+"""Largest bound on cond(L^T L) = cond(L)^2 for which ``pseudo_inverse`` takes L^+ from the
+normal equations, (L^T L)^-1 L^T: their relative error grows as cond(L)^2 eps, about 1e-10
+here (against about 1e-13 for Table I's typical cond(L) of 10-100)."""
 
 MIN_POINT_DISTANCE = 1e-6
 """Pixels: two reference points closer than this are one point (a degenerate target)."""
@@ -246,14 +253,87 @@ class IBVS:
         ok = np.all(np.isfinite(L), axis=(-2, -1)) & np.all(np.isfinite(e), axis=-1)
         if strict and not ok.all():
             raise ValueError(_nan_reason(self.features.name, uv, ok))
-        v = np.full(e.shape[:-1] + (6,), np.nan)
         Lf, ef = L.reshape(-1, *L.shape[-2:]), e.reshape(-1, e.shape[-1])
-        okf = ok.reshape(-1)
-        vf = v.reshape(-1, 6)
-        vf[okf] = -lam.reshape(-1)[okf, None] * np.einsum(
-            "bij,bj->bi", np.linalg.pinv(Lf[okf], rcond=self.pinv_threshold), ef[okf]
-        )
-        return vf.reshape(v.shape), e
+        lamf, okf = lam.reshape(-1, 1), ok.reshape(-1)
+        if okf.all():
+            vf = -lamf * pseudo_inverse_apply(Lf, ef, self.pinv_threshold)
+        else:
+            vf = np.full((len(okf), 6), np.nan)
+            vf[okf] = -lamf[okf] * pseudo_inverse_apply(Lf[okf], ef[okf], self.pinv_threshold)
+        return vf.reshape(e.shape[:-1] + (6,)), e
+
+
+def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """L^T, (L^T L)^-1 of a stack (B, k, n), and the members for which they give L^+.
+
+    A member qualifies when a bound on cond(L^T L), n ||A||_1 ||A^-1||_1 (the 2-norm
+    condition is at most n times the 1-norm one), is within ``NORMAL_EQUATIONS_MAX_COND``
+    and within 1 / rcond^2 (so that SVD's cutoff would keep every singular value).
+    """
+    Lt = L.swapaxes(-1, -2)
+    A = Lt @ L
+    n = A.shape[-1]
+    try:
+        Ai = np.linalg.inv(A)
+    except np.linalg.LinAlgError:  # an exactly singular member: the stack takes the SVD
+        return Lt, A, np.zeros(len(L), dtype=bool)
+    c1 = np.abs(A).sum(axis=-2).max(axis=-1) * np.abs(Ai).sum(axis=-2).max(axis=-1)
+    good = n * c1 <= min(NORMAL_EQUATIONS_MAX_COND, rcond**-2)  # False for NaN
+    return Lt, Ai, good
+
+
+def _stack(L: FloatArray) -> FloatArray:
+    L = np.asarray(L, dtype=float)
+    if L.ndim < 2:
+        raise ValueError(f"L must be (..., k, n), got shape {L.shape}")
+    return L.reshape(-1, *L.shape[-2:])
+
+
+def pseudo_inverse(L: FloatArray, rcond: float = PINV_THRESHOLD) -> FloatArray:
+    """``np.linalg.pinv(L, rcond)`` of a stack (..., k, n), at a fraction of its cost.
+
+    Members of full column rank and moderate condition (``NORMAL_EQUATIONS_MAX_COND``)
+    use (L^T L)^-1 L^T, one batched n x n inverse instead of an SVD each; the others
+    (rank-deficient, ill-conditioned, non-finite, or k < n) take ``np.linalg.pinv``.
+
+    Returns:
+        (..., n, k): L^+, equal to ``np.linalg.pinv``'s to about cond(L)^2 1e-16.
+    """
+    flat = _stack(L)
+    k, n = flat.shape[-2:]
+    if k < n or len(flat) == 0:
+        return np.linalg.pinv(np.asarray(L, dtype=float), rcond=rcond)
+    Lt, Ai, good = _normal_inverse(flat, rcond)
+    if good.all():
+        out = Ai @ Lt
+    else:
+        out = np.empty((len(flat), n, k))
+        out[good] = Ai[good] @ Lt[good]
+        out[~good] = np.linalg.pinv(flat[~good], rcond=rcond)
+    return out.reshape(np.shape(L)[:-2] + (n, k))
+
+
+def pseudo_inverse_apply(L: FloatArray, e: FloatArray, rcond: float = PINV_THRESHOLD) -> FloatArray:
+    """L^+ e for stacks L (..., k, n) and e (..., k): ``pseudo_inverse(L, rcond) @ e``.
+
+    The fast members solve the normal equations, (L^T L)^-1 (L^T e), without forming L^+.
+
+    Returns:
+        (..., n).
+    """
+    flat = _stack(L)
+    k, n = flat.shape[-2:]
+    ef = np.asarray(e, dtype=float).reshape(-1, k, 1)
+    if k < n or len(flat) == 0:
+        return (pseudo_inverse(flat, rcond) @ ef).reshape(np.shape(L)[:-2] + (n,))
+    Lt, Ai, good = _normal_inverse(flat, rcond)
+    if good.all():
+        out = Ai @ (Lt @ ef)
+    else:
+        out = np.empty((len(flat), n, 1))
+        out[good] = Ai[good] @ (Lt[good] @ ef[good])
+        out[~good] = np.linalg.pinv(flat[~good], rcond=rcond) @ ef[~good]
+    return out.reshape(np.shape(L)[:-2] + (n,))
 
 
 def _check_distinct(uv_star: Pixels) -> None:

@@ -100,3 +100,46 @@ def test_bad_arguments_name_the_value():
         ctrl.twist(np.zeros((3, 2)), np.ones(3))
     with pytest.raises(ValueError, match="features must be one of 'points'"):
         make_features("lines", PINHOLE)
+
+
+def _pinv_cases():
+    rng = np.random.default_rng(3)
+    full = rng.normal(size=(200, 8, 6))
+    # rank 4 members, a zero column, a tiny singular value under the cutoff, and a
+    # member above the normal equations' condition bound: all take the SVD fallback
+    deficient = rng.normal(size=(20, 8, 4)) @ rng.normal(size=(20, 4, 6))
+    zero_col = rng.normal(size=(1, 8, 6))
+    zero_col[..., 2] = 0.0
+    u, _, vt = np.linalg.svd(rng.normal(size=(2, 8, 6)), full_matrices=False)
+    tiny = u @ (np.array([1, 1, 1, 1, 1, 1e-8])[:, None] * vt)
+    ill = u @ (np.array([1, 1, 1, 1, 1, 1e-4])[:, None] * vt)
+    return {
+        "full-rank": full,
+        "rank-deficient": deficient,
+        "mixed": np.concatenate([full[:10], deficient[:5], tiny, ill, full[10:20]]),
+        "zero-column": zero_col,
+        "single": full[0],
+    }
+
+
+@pytest.mark.parametrize("case", ["full-rank", "rank-deficient", "mixed", "zero-column", "single"])
+def test_fast_pseudo_inverse_equals_numpy_pinv(case):
+    from vsgym.controllers.ibvs import PINV_THRESHOLD, pseudo_inverse, pseudo_inverse_apply
+
+    L = _pinv_cases()[case]
+    ref = np.linalg.pinv(L, rcond=PINV_THRESHOLD)
+    P = pseudo_inverse(L)
+    assert P.shape == ref.shape
+    np.testing.assert_allclose(P, ref, rtol=0, atol=1e-9)
+    e = np.random.default_rng(4).normal(size=L.shape[:-1])
+    v = pseudo_inverse_apply(L, e)
+    np.testing.assert_allclose(v, (ref @ e[..., None])[..., 0], rtol=0, atol=1e-9)
+
+
+def test_fast_pseudo_inverse_keeps_the_cutoff_of_a_large_rcond():
+    from vsgym.controllers.ibvs import pseudo_inverse
+
+    u, _, vt = np.linalg.svd(np.random.default_rng(5).normal(size=(8, 6)), full_matrices=False)
+    L = u @ (np.array([1, 1, 1, 1, 1, 0.05])[:, None] * vt)  # cond 20, kept by rcond 1e-6
+    np.testing.assert_allclose(pseudo_inverse(L, 0.1), np.linalg.pinv(L, rcond=0.1), atol=1e-12)
+    assert np.linalg.matrix_rank(pseudo_inverse(L, 0.1)) == 5
