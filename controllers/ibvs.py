@@ -235,15 +235,18 @@ class IBVS:
             error: (..., k) feature error s - s*.
         """
         uv = float_array("uv", uv, self.uv_star.shape[-2:])
-        s = self.features.value(uv)
-        e = self.features.error(s, self._reference("s_star", runs))
         L_star = self._reference("L_star", runs)
         if self.interaction == "desired":
-            L = np.broadcast_to(L_star, e.shape + (6,))
+            s = self.features.value(uv)
         else:
-            L = self.features.interaction(uv, self.depth_estimate(uv, true_depth, runs))
+            s, L = _value_and_interaction(
+                self.features, uv, self.depth_estimate(uv, true_depth, runs)
+            )  # fmt: skip
             if self.interaction == "mean":
                 L = 0.5 * (L + L_star)
+        e = self.features.error(s, self._reference("s_star", runs))
+        if self.interaction == "desired":
+            L = np.broadcast_to(L_star, e.shape + (6,))
         lam = (
             self.gain(e)
             if isinstance(self.gain, AdaptiveGain)
@@ -261,6 +264,16 @@ class IBVS:
             vf = np.full((len(okf), 6), np.nan)
             vf[okf] = -lamf[okf] * pseudo_inverse_apply(Lf[okf], ef[okf], self.pinv_threshold)
         return vf.reshape(e.shape[:-1] + (6,)), e
+
+
+def _value_and_interaction(
+    features: FeatureSet, uv: Pixels, depth: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Features and interaction matrix, in one pass where the feature set offers one."""
+    both = getattr(features, "value_and_interaction", None)
+    if both is not None:
+        return both(uv, depth)
+    return features.value(uv), features.interaction(uv, depth)
 
 
 def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, np.ndarray]:

@@ -79,11 +79,15 @@ class PointFeatures:
         ``depth`` follows the camera's convention (``camera.depth``): Z for a pinhole,
         the range |X| for a unified camera.
         """
+        return self.value_and_interaction(uv, depth)[1]
+
+    def value_and_interaction(self, uv: Pixels, depth: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``value(uv)`` and ``interaction(uv, depth)``, normalizing the pixels once."""
         m = self.camera.normalize(float_array("uv", uv, (-1, 2)))
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):
             raise ValueError("depth estimates must be > 0")
-        return self.camera.point_interaction(m, depth)
+        return m.reshape(m.shape[:-2] + (-1,)), self.camera.point_interaction(m, depth)
 
     def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """Feature error s - s* (plain difference for points)."""

@@ -73,6 +73,27 @@ def sphere_point_interaction(s: Rays, r: FloatArray) -> FloatArray:
     return np.concatenate([-P / r[..., None, None], skew(s)], axis=-1)
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products a x b over the last axis: ``np.cross``'s arithmetic, not its overhead."""
+    return a[..., _YZX] * b[..., _ZXY] - a[..., _ZXY] * b[..., _YZX]
+
+
+_YZX, _ZXY = [1, 2, 0], [2, 0, 1]
+
+
+def _chain_rows(g: FloatArray, s: Rays, r: FloatArray) -> FloatArray:
+    """Rows g^T L_Xs of eq. (9) for gradients g (..., 3) at sphere points s (..., 3), ranges r.
+
+    g^T [-(I - s s^T)/r, [s]_x] = [((g.s) s - g)/r, g x s]: the chain rule of every sphere
+    feature, without forming the (..., 3, 6) matrices.
+    """
+    out = np.empty(g.shape[:-1] + (6,))
+    gs = np.einsum("...i,...i->...", g, s)
+    out[..., :3] = (gs[..., None] * s - g) / r[..., None]
+    out[..., 3:] = _cross(g, s)
+    return out
+
+
 def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """Area Delta of the triangles of sphere points (eq. 7) and its gradient.
 
@@ -84,15 +105,18 @@ def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
         delta: (..., T) areas.
         grad: (..., T, 3, 3) d Delta / d Xs of the three vertices (vertex, coordinate).
     """
-    p1, p2, p3 = (s[..., tri[:, k], :] for k in range(3))
-    a, b = p2 - p1, p3 - p1
-    h = np.cross(a, b)
-    norm = np.linalg.norm(h, axis=-1)
+    p = s[..., tri, :]  # (..., T, 3, 3): the vertices
+    a, b = p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :]
+    h = _cross(a, b)
+    norm = np.sqrt(np.einsum("...i,...i->...", h, h))
     n = h / np.where(norm > 0, norm, 1.0)[..., None]  # a degenerate triangle has no normal
     # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
-    g2 = 0.5 * np.cross(b, n)
-    g3 = 0.5 * np.cross(n, a)
-    return 0.5 * norm, np.stack([-(g2 + g3), g2, g3], axis=-2)
+    grad = np.empty(h.shape[:-1] + (3, 3))
+    grad[..., 1, :] = _cross(b, n)
+    grad[..., 2, :] = _cross(n, a)
+    grad[..., 1:, :] *= 0.5
+    grad[..., 0, :] = -(grad[..., 1, :] + grad[..., 2, :])
+    return 0.5 * norm, grad
 
 
 def invariant_i1(s: Rays, subsets: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -172,6 +196,18 @@ def select_triangles(
 
 
 @functools.lru_cache(maxsize=16)
+def _term_points(triangles: tuple[tuple[int, int, int], ...], n: int) -> np.ndarray:
+    """The point of each chain-rule term: triangle vertices, segment ends, centroid (x, y)."""
+    idx = np.concatenate([np.ravel(triangles), _segments(n).ravel(), np.repeat(np.arange(n), 2)])
+    idx.flags.writeable = False
+    return idx
+
+
+_END_SIGN = np.array([-1.0, 1.0])
+"""Sign of d theta / d X at a segment's start and end point."""
+
+
+@functools.lru_cache(maxsize=16)
 def _segments(n: int) -> np.ndarray:
     """(M, 2) index pairs i < j of all segments between n points (cached: hot in studies)."""
     pairs = np.array(list(itertools.combinations(range(n), 2)))
@@ -209,6 +245,7 @@ class SphereFeatures:
     translation: TranslationFeature = "sdelta"
     name: str = "sdelta"
     _tri: np.ndarray = field(init=False, repr=False, compare=False)
+    _tri_key: tuple = field(init=False, repr=False, compare=False)  # hashable, for caches
 
     def __post_init__(self) -> None:
         choice("translation", self.translation, TRANSLATION_FEATURES)
@@ -221,20 +258,23 @@ class SphereFeatures:
         if repeated.any():  # a triangle of two points has no area: its feature is infinite
             raise ValueError(f"triangle {tuple(tri[repeated][0].tolist())} repeats a point")
         object.__setattr__(self, "_tri", tri)
+        object.__setattr__(self, "_tri_key", tuple(map(tuple, tri.tolist())))
 
     @property
     def n_points(self) -> int:
         """Number of points the feature set expects (largest index + 1)."""
         return int(self._tri.max()) + 1
 
-    def _lift(self, uv: Pixels) -> Rays:
+    def _lift(self, uv: Pixels) -> tuple[FloatArray, Rays]:
+        """Normalized coordinates and rays of the pixels (``camera.lift``, normalizing once)."""
         uv = float_array("uv", uv, (-1, 2))
         if uv.shape[-2] < self.n_points:
             raise ValueError(f"uv has {uv.shape[-2]} points, the triangles need {self.n_points}")
-        s, valid = self.camera.lift(uv)
+        m = self.camera.normalize(uv)
+        s, valid = self.camera._lift_normalized(m)
         if not np.all(valid):
             raise ValueError("uv contains pixels that are not rays of the camera model")
-        return s
+        return m, s
 
     def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
         return _translation_invariants(s, self._tri, self.translation)
@@ -245,35 +285,28 @@ class SphereFeatures:
 
         Returns the gradients as (..., M, 2, 3): with respect to both end points.
         """
-        z = np.where(s[..., 2:3] > 0, s[..., 2:3], np.nan)  # behind the perspective plane
-        m = s[..., :2] / z
-        z_all = z[..., 0]
-        d = m[..., seg[:, 1], :] - m[..., seg[:, 0], :]
+        z = np.where(s[..., 2] > 0, s[..., 2], np.nan)  # behind the perspective plane
+        m = s[..., :2] / z[..., None]
+        m_ends, z_ends = m[..., seg, :], z[..., seg]  # (..., M, 2, 2), (..., M, 2)
+        d = m_ends[..., 1, :] - m_ends[..., 0, :]
         theta = np.arctan2(d[..., 1], d[..., 0])
-        d2 = np.sum(d * d, axis=-1)
+        d2 = np.einsum("...i,...i->...", d, d)
         d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
-        # d theta = (dx d(dy) - dy d(dx)) / d^2 ; dm/ds = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
+        # d theta = (dx d(dy) - dy d(dx)) / d^2 = w . dm, and dm/ds = [[1/z, 0, -x/z],
+        # [0, 1/z, -y/z]]: w^T dm/ds = (w_x, w_y, -w.m) / z, negated at the start point
         w = np.stack([-d[..., 1], d[..., 0]], axis=-1) / d2[..., None]  # (..., M, 2)
-
-        def dm_ds(k):
-            z = z_all[..., seg[:, k]]
-            mk = m[..., seg[:, k], :]
-            J = np.zeros(mk.shape[:-1] + (2, 3))
-            J[..., 0, 0] = J[..., 1, 1] = 1.0 / z
-            J[..., :, 2] = -mk / z[..., None]
-            return J
-
-        g_end = np.einsum("...a,...ab->...b", w, dm_ds(1))
-        g_start = -np.einsum("...a,...ab->...b", w, dm_ds(0))
-        return theta, np.stack([g_start, g_end], axis=-2)
+        grad = np.empty(z_ends.shape + (3,))
+        grad[..., :2] = w[..., None, :]
+        grad[..., 2] = -np.einsum("...ki,...i->...k", m_ends, w)
+        grad /= (z_ends * _END_SIGN)[..., None]
+        return theta, grad
 
     def value(self, uv: Pixels) -> FloatArray:
         """Raw features (..., T + 2 + M): translation invariants, centroid, segment angles."""
-        s = self._lift(uv)
+        _, s = self._lift(uv)
         f, _ = self._translation(s)
         theta, _ = self._orientation(s, _segments(s.shape[-2]))
-        centroid = s[..., :2].mean(axis=-2)
-        return np.concatenate([f, centroid, theta], axis=-1)
+        return np.concatenate([f, s[..., :2].mean(axis=-2), theta], axis=-1)
 
     def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """(..., T + 3) error: invariants and centroid differences, mean wrapped angle error."""
@@ -283,22 +316,34 @@ class SphereFeatures:
 
     def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
         """(..., T + 3, 6) interaction matrix, with depths in the camera's convention."""
-        uv = float_array("uv", uv, (-1, 2))
+        return self.value_and_interaction(uv, depth)[1]
+
+    def value_and_interaction(self, uv: Pixels, depth: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``value(uv)`` and ``interaction(uv, depth)`` from one lift of the pixels.
+
+        Each row is sum_h df/dXs_h L_Xs_h (eq. 9) over the points h the feature depends
+        on, every (feature, point) term made at once by ``_chain_rows``.
+        """
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):
             raise ValueError("depth estimates must be > 0")
-        s = self._lift(uv)
-        r = np.linalg.norm(self.camera.ray_to_point(self.camera.normalize(uv), depth), axis=-1)
-        Ls = sphere_point_interaction(s, r)  # (..., N, 3, 6)
-        N = s.shape[-2]
-
-        _, g_tr = self._translation(s)  # (..., T, 3, 3)
-        L_tr = np.einsum("...tkc,...tkcj->...tj", g_tr, Ls[..., self._tri, :, :])
-        L_centroid = Ls[..., :, :2, :].mean(axis=-3)  # (..., 2, 6)
-        seg = _segments(N)
-        _, g_th = self._orientation(s, seg)  # (..., M, 2, 3)
-        L_th = np.einsum("...mkc,...mkcj->...mj", g_th, Ls[..., seg, :, :]).mean(axis=-2)
-        return np.concatenate([L_tr, L_centroid, L_th[..., None, :]], axis=-2)
+        m, s = self._lift(uv)
+        r = np.linalg.norm(self.camera.ray_to_point(m, depth), axis=-1)
+        tri, seg = self._tri, _segments(s.shape[-2])
+        f, g_tr = self._translation(s)  # (..., T), (..., T, 3, 3)
+        theta, g_th = self._orientation(s, seg)  # (..., M), (..., M, 2, 3)
+        batch, N, T, M = s.shape[:-2], s.shape[-2], len(tri), len(seg)
+        # the centroid's gradients: e_x and e_y at every point
+        g_c = np.broadcast_to(np.eye(2, 3), batch + (N, 2, 3))
+        g = np.concatenate([x.reshape(batch + (-1, 3)) for x in (g_tr, g_th, g_c)], axis=-2)
+        idx = _term_points(self._tri_key, N)
+        rows = _chain_rows(g, s[..., idx, :], r[..., idx])
+        L = np.empty(batch + (T + 3, 6))
+        L[..., :T, :] = rows[..., : 3 * T, :].reshape(batch + (T, 3, 6)).sum(axis=-2)
+        L[..., T + 2, :] = rows[..., 3 * T : 3 * T + 2 * M, :].sum(axis=-2) / M
+        L[..., T : T + 2, :] = rows[..., 3 * T + 2 * M :, :].reshape(batch + (N, 2, 6)).mean(-3)
+        value = np.concatenate([f, s[..., :2].mean(axis=-2), theta], axis=-1)
+        return value, L
 
 
 def make_sphere_features(
