@@ -41,6 +41,7 @@ __all__ = [
 STATUSES: tuple[str, ...] = ("converged", "local_minimum", "diverged", "max_iter")
 """How a run ends: at the goal; stalled away from it; lost (points left the model's
 domain, non-finite or runaway velocity); or still moving at the iteration limit."""
+_CONVERGED, _LOCAL_MINIMUM, _DIVERGED, _MAX_ITER = range(4)
 
 
 class FreeCamera:
@@ -199,56 +200,67 @@ def run_servo(
         raise TypeError("pixel_noise > 0 needs rng, a numpy.random.Generator")
     goal = target.desired_pose if desired_pose is None else desired_pose
     goal = np.broadcast_to(float_array("desired_pose", goal, (4, 4)), (B, 4, 4))
-    goal_inv = invert(np.ascontiguousarray(goal))  # once, not at every iteration
 
-    status = np.full(B, "max_iter", dtype=object)
+    # The loop works on the runs still going only (ascending ids): their poses, goals and
+    # progress counters are compacted when runs end, instead of masking all B at every
+    # iteration; an ended run's pose goes back to sim.poses.
+    code = np.full(B, _MAX_ITER)  # index into STATUSES
     iterations = np.zeros(B, dtype=int)
-    active = np.ones(B, dtype=bool)
+    ids = np.arange(B)
+    poses = sim.poses.copy()
+    goal_inv = invert(np.ascontiguousarray(goal))  # once, not at every iteration
     best_error = np.full(B, np.inf)  # smallest feature-error norm so far
     since_best = np.zeros(B, dtype=int)  # iterations since it last improved by 1 %
-    far = np.zeros(B, dtype=bool)
     uv_log, err_log, tw_log, pe_log, f_log = [], [], [], [], []
     focal = np.full(B, camera.f)
+    points = np.asarray(target.points, dtype=float)
+
+    def end_runs(ended: np.ndarray, status: int | np.ndarray) -> np.ndarray:
+        """Record the runs ``ended`` (a mask of ``ids``) and drop them; the kept mask."""
+        nonlocal ids, poses, goal_inv, best_error, since_best
+        code[ids[ended]] = status
+        sim.poses[ids[ended]] = poses[ended]
+        keep = ~ended
+        ids, poses, goal_inv = ids[keep], poses[keep], goal_inv[keep]
+        best_error, since_best = best_error[keep], since_best[keep]
+        return keep
 
     for it in range(max_iter + 1):
-        alive = active.copy()  # the runs that reach this frame
-        ids = np.flatnonzero(alive)
-        X = sim.points_in_camera(target.points, alive)
+        X = transform_points(invert(poses), points)
         uv, valid = camera.project(X)
         if zoom is not None:
-            uv = _refocus(camera, uv, focal[alive])
-        t_err, r_err = relative_pose_error(goal_inv[alive] @ sim.poses[alive])
+            uv = _refocus(camera, uv, focal[ids])
+        t_err, r_err = relative_pose_error(goal_inv @ poses)
         if record:
             frame = np.full((B, N, 2), np.nan)
-            frame[alive] = uv
+            frame[ids] = uv
             uv_log.append(frame)
             pe = np.full((B, 2), np.nan)
-            pe[alive] = np.stack([t_err, r_err], -1)
+            pe[ids, 0], pe[ids, 1] = t_err, r_err
             pe_log.append(pe)
-            f_log.append(np.where(alive, focal, np.nan))
+            f = np.full(B, np.nan)
+            f[ids] = focal[ids]
+            f_log.append(f)
         done = (t_err < tol_translation) & (r_err < tol_rotation)
-        far[ids] = (t_err > 100 * tol_translation) | (r_err > 100 * tol_rotation)
-        lost = ~done & ~np.all(valid, axis=-1)
-        status[ids[done]] = "converged"
-        status[ids[lost]] = "diverged"
-        keep = ~(done | lost)
-        active[ids[~keep]] = False
-        if it == max_iter or not active.any():
+        far = (t_err > 100 * tol_translation) | (r_err > 100 * tol_rotation)
+        lost = ~done & ~valid.all(axis=-1)
+        ended = done | lost
+        if ended.any():
+            keep = end_runs(ended, np.where(done, _CONVERGED, _DIVERGED)[ended])
+            uv, X, far = uv[keep], X[keep], far[keep]
+        if it == max_iter or len(ids) == 0:
             break
-        uv, X = uv[keep], X[keep]
 
         if pixel_noise > 0:
             uv = uv + rng.normal(0.0, pixel_noise, size=uv.shape)
-        ids = np.flatnonzero(active)
         twist, err = controller.twist(uv, camera.depth(X), ids)
-        speed = np.linalg.norm(twist, axis=-1)
+        speed = np.sqrt(np.add.reduce(twist * twist, axis=-1))  # np.linalg.norm, unwrapped
         bad = ~np.isfinite(speed) | (speed > max_speed)
-        e_norm = np.linalg.norm(err, axis=-1)
-        better = e_norm < 0.99 * best_error[ids]
-        best_error[ids[better]] = e_norm[better]
-        since_best[ids] = np.where(better, 0, since_best[ids] + 1)
-        stuck = (since_best[ids] >= stall_window) & far[ids]
-        stalled = ~bad & ((speed < stall_speed) | stuck)
+        e_norm = np.sqrt(np.add.reduce(err * err, axis=-1))
+        better = e_norm < 0.99 * best_error
+        best_error = np.where(better, e_norm, best_error)
+        since_best = np.where(better, 0, since_best + 1)
+        stalled = ~bad & ((speed < stall_speed) | ((since_best >= stall_window) & far))
         if record:
             tw = np.full((B, 6), np.nan)
             tw[ids] = twist
@@ -256,11 +268,7 @@ def run_servo(
             e[ids] = err
             tw_log.append(tw)
             err_log.append(e)
-        status[ids[bad]] = "diverged"
-        status[ids[stalled]] = "local_minimum"
-        moving = ~(bad | stalled)
-        active[ids[~moving]] = False
-        sim.step(twist[moving], dt, active)
+        new_f = None
         if zoom is not None:
             new_f = np.asarray(zoom(uv, focal[ids], dt), dtype=float)
             if new_f.shape != ids.shape or not np.all(np.isfinite(new_f) & (new_f > 0)):
@@ -268,12 +276,22 @@ def run_servo(
             lens = camera.zoom
             if lens is not None and not all(lens.contains(f) for f in new_f):
                 raise ValueError(f"zoom left the lens range [{lens.f_min}, {lens.f_max}]")
-            focal[ids[moving]] = new_f[moving]
-        iterations[ids[moving]] += 1
+        stopped = bad | stalled
+        if stopped.any():
+            moving = end_runs(stopped, np.where(bad, _DIVERGED, _LOCAL_MINIMUM)[stopped])
+            twist = twist[moving]
+            if new_f is not None:
+                new_f = new_f[moving]
+        poses = integrate_twist(poses, twist, dt)
+        if new_f is not None:
+            focal[ids] = new_f
+        iterations[ids] += 1
+    sim.poses[ids] = poses  # the runs that reached the iteration limit
+    status = np.asarray(STATUSES)[code]
 
     t_err, r_err = pose_error(sim.poses, goal)
     result = ServoResult(
-        status=status.astype(str),
+        status=status,
         iterations=iterations,
         final_poses=sim.poses,
         translation_error=t_err,
