@@ -79,6 +79,11 @@ class Robot:
         self._dls_damping = self.damping**2 * np.eye(6)
         self._motors_idle = False  # whether the motors hold zero velocity already
         self._limit_bounds: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # by margin
+        self._ik_limits = dict(
+            lowerLimits=self.lower.tolist(),
+            upperLimits=self.upper.tolist(),
+            jointRanges=(self.upper - self.lower).tolist(),
+        )
         self.q = self.joint_positions()  # joint angles, kept current by every motion
 
     @property
@@ -205,7 +210,7 @@ class Robot:
         c = self.world.client_id
         T_link = T_wc @ self._cam_to_link
         pos, quat = T_link[:3, 3].tolist(), rotation_from_matrix(T_link[:3, :3]).as_quat().tolist()
-        saved = self.joint_positions()
+        saved = self.q  # reset_joints keeps it current
         if q0 is not None:
             self.reset_joints(q0)
         q = np.array(
@@ -214,32 +219,29 @@ class Robot:
                 self.ee_link,
                 pos,
                 quat,
-                lowerLimits=self.lower.tolist(),
-                upperLimits=self.upper.tolist(),
-                jointRanges=(self.upper - self.lower).tolist(),
-                restPoses=self.joint_positions().tolist(),
+                restPoses=self.q.tolist(),  # the joints now: q0, or the pose as it was
                 maxNumIterations=iters,
                 residualThreshold=1e-6,
                 physicsClientId=c,
+                **self._ik_limits,
             )
         )
-        q = np.clip(q, self.lower, self.upper)
+        lower, upper = self.lower, self.upper
+        q = np.minimum(np.maximum(q, lower), upper)  # np.clip without its Python wrappers
         err = np.inf
         damping = 1e-6 * np.eye(6)
+        R_goal, p_goal = T_wc[:3, :3], T_wc[:3, 3]
         for _ in range(50):
             self.reset_joints(q)
             T = self.camera_pose()
-            dp = T_wc[:3, 3] - T[:3, 3]
-            dr = rotation_from_matrix(T_wc[:3, :3] @ T[:3, :3].T).as_rotvec()
+            dp = p_goal - T[:3, 3]
+            dr = rotation_from_matrix(R_goal @ T[:3, :3].T).as_rotvec()
             # np.linalg.norm of a vector is sqrt(x.dot(x)): the same without its wrapper
             err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
             if err < 1e-7:
                 break
             J = self.jacobian(q)
-            q = np.clip(
-                q + J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dr))),
-                self.lower,
-                self.upper,
-            )
+            step = J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dr)))
+            q = np.minimum(np.maximum(q + step, lower), upper)
         self.reset_joints(saved)
         return q, err
