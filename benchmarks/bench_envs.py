@@ -1,7 +1,7 @@
 """Env steps per second through ``gym.make``, beside panda-gym's PandaReach-v3 in the same
 run, and the memory growth over a long run.
 
-    python benchmarks/bench_envs.py [--steps 2000] [--memory-steps 100000]
+    python benchmarks/bench_envs.py [--steps 2000] [--memory-steps 100000] [--no-detected]
 
 Two protocols, resets included in both: "small", actions uniform in +-0.05 (a policy
 near the goal; episodes run to the horizon), and "uniform", actions uniform in +-1 (the
@@ -73,6 +73,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--memory-steps", type=int, default=100_000)
+    ap.add_argument(
+        "--no-detected", action="store_true", help="skip the rendered (detected) feature envs"
+    )
     args = ap.parse_args()
     import panda_gym  # noqa: F401
 
@@ -84,7 +87,7 @@ def main():
         print(f"  {'PandaReach-v3 (panda-gym)':28s} {panda:8.0f} steps/s")
         rates = {}
         for name, (eid, kw) in MODES.items():
-            if "detected" in name and protocol != "small":
+            if "detected" in name and (protocol != "small" or args.no_detected):
                 continue  # rendering dominates there whatever the actions
             n = args.steps if "true" in name else max(200, args.steps // 10)
             rates[name] = rate = steps_per_second(eid, kw, n, protocol)

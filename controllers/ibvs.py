@@ -281,7 +281,10 @@ def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray
 
     A member qualifies when a bound on cond(L^T L), n ||A||_1 ||A^-1||_1 (the 2-norm
     condition is at most n times the 1-norm one), is within ``NORMAL_EQUATIONS_MAX_COND``
-    and within 1 / rcond^2 (so that SVD's cutoff would keep every singular value).
+    and within 1 / rcond^2 (so that SVD's cutoff would keep every singular value). Near a
+    local minimum the twist is a small difference of large terms and its rounding decides
+    when the run stalls: the cheaper bound tr(A) ||A^-1||_F let one more member through
+    and moved one stall of Table II (fisheye) by 449 iterations; this one moves none.
     """
     Lt = L.swapaxes(-1, -2)
     A = Lt @ L

@@ -73,25 +73,82 @@ def sphere_point_interaction(s: Rays, r: FloatArray) -> FloatArray:
     return np.concatenate([-P / r[..., None, None], skew(s)], axis=-1)
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross products a x b over the last axis: ``np.cross``'s arithmetic, not its overhead."""
-    return a[..., _YZX] * b[..., _ZXY] - a[..., _ZXY] * b[..., _YZX]
+# The hot kernels keep points coordinate-major, (3, N, B): coordinate, point, run. Each
+# operation then runs over the B runs contiguously, where the (B, N, 3) layout had numpy
+# loop over axes of length 3 (a sum over such an axis costs several times three slices).
 
 
-_YZX, _ZXY = [1, 2, 0], [2, 0, 1]
+def _coordinate_major(s: Rays) -> tuple[FloatArray, tuple[int, ...]]:
+    """(..., N, 3) points -> a contiguous (3, N, B) copy, and the batch shape (...)."""
+    return np.ascontiguousarray(s.reshape(-1, *s.shape[-2:]).transpose(2, 1, 0)), s.shape[:-2]
 
 
-def _chain_rows(g: FloatArray, s: Rays, r: FloatArray) -> FloatArray:
-    """Rows g^T L_Xs of eq. (9) for gradients g (..., 3) at sphere points s (..., 3), ranges r.
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products of coordinate-major vectors (3, ...): ``np.cross``'s arithmetic."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+def _area3(P: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``triangle_area`` of vertices P (3, 3, T, B): coordinate, vertex, triangle, run."""
+    a, b = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    h = _cross3(a, b)
+    norm = np.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
+    n = h / np.where(norm > 0, norm, 1.0)  # a degenerate triangle has no normal
+    # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
+    grad = np.empty(P.shape)
+    grad[:, 1] = _cross3(b, n)
+    grad[:, 2] = _cross3(n, a)
+    grad[:, 1:] *= 0.5
+    grad[:, 0] = -(grad[:, 1] + grad[:, 2])
+    return 0.5 * norm, grad
+
+
+def _orientation3(sc: FloatArray, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Segment orientations (M, B) of points sc (3, N, B) and d theta / d Xs (3, 2, M, B).
+
+    The gradient's axes: coordinate, end point (start, end), segment, run.
+    """
+    z = np.where(sc[2] > 0, sc[2], np.nan)  # behind the perspective plane
+    mx, my = sc[0] / z, sc[1] / z
+    ends = seg.T  # (2, M)
+    xe, ye, ze = mx[ends], my[ends], z[ends]  # (2, M, B)
+    dx, dy = xe[1] - xe[0], ye[1] - ye[0]
+    theta = np.arctan2(dy, dx)
+    d2 = dx * dx + dy * dy
+    d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
+    # d theta = (dx d(dy) - dy d(dx)) / d^2 = w . dm, and dm/ds = [[1/z, 0, -x/z],
+    # [0, 1/z, -y/z]]: w^T dm/ds = (w_x, w_y, -w.m) / z, negated at the start point
+    wx, wy = -dy / d2, dx / d2
+    ze = ze * _END_SIGN[:, None, None]
+    grad = np.empty((3,) + ze.shape)
+    grad[0] = wx / ze
+    grad[1] = wy / ze
+    grad[2] = -(xe * wx + ye * wy) / ze
+    return theta, grad
+
+
+def _chain_rows3(g: FloatArray, s: FloatArray, r: FloatArray) -> FloatArray:
+    """Rows g^T L_Xs of eq. (9) (6, K, B), gradients g and points s (3, K, B), ranges r (K, B).
 
     g^T [-(I - s s^T)/r, [s]_x] = [((g.s) s - g)/r, g x s]: the chain rule of every sphere
-    feature, without forming the (..., 3, 6) matrices.
+    feature, without forming the 3 x 6 matrices.
     """
-    out = np.empty(g.shape[:-1] + (6,))
-    gs = np.einsum("...i,...i->...", g, s)
-    out[..., :3] = (gs[..., None] * s - g) / r[..., None]
-    out[..., 3:] = _cross(g, s)
+    out = np.empty((6,) + r.shape)
+    gs = g[0] * s[0] + g[1] * s[1] + g[2] * s[2]
+    np.subtract(gs * s, g, out=out[:3])
+    out[:3] /= r
+    out[3:] = _cross3(g, s)
     return out
+
+
+def _inverse_sqrt(q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """q^-1/2 and its derivative -q^-3/2 / 2; a degenerate q <= 0 gives NaN (that view only)."""
+    q = np.where(q > 0, q, np.nan)
+    return q**-0.5, -0.5 * q**-1.5
 
 
 def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -105,18 +162,11 @@ def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
         delta: (..., T) areas.
         grad: (..., T, 3, 3) d Delta / d Xs of the three vertices (vertex, coordinate).
     """
-    p = s[..., tri, :]  # (..., T, 3, 3): the vertices
-    a, b = p[..., 1, :] - p[..., 0, :], p[..., 2, :] - p[..., 0, :]
-    h = _cross(a, b)
-    norm = np.sqrt(np.einsum("...i,...i->...", h, h))
-    n = h / np.where(norm > 0, norm, 1.0)[..., None]  # a degenerate triangle has no normal
-    # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
-    grad = np.empty(h.shape[:-1] + (3, 3))
-    grad[..., 1, :] = _cross(b, n)
-    grad[..., 2, :] = _cross(n, a)
-    grad[..., 1:, :] *= 0.5
-    grad[..., 0, :] = -(grad[..., 1, :] + grad[..., 2, :])
-    return 0.5 * norm, grad
+    sc, batch = _coordinate_major(np.asarray(s, dtype=float))
+    tri = np.asarray(tri)
+    delta, grad = _area3(sc[:, tri.T])
+    T = len(tri)
+    return delta.T.reshape(batch + (T,)), grad.transpose(3, 2, 1, 0).reshape(batch + (T, 3, 3))
 
 
 def invariant_i1(s: Rays, subsets: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -146,8 +196,8 @@ def _translation_invariants(
 ) -> tuple[FloatArray, FloatArray]:
     """s_delta or I_t of the triangles (..., T) and their gradients (..., T, 3, 3)."""
     q, grad = triangle_area(s, tri) if translation == "sdelta" else invariant_i1(s, tri)
-    q = np.where(q > 0, q, np.nan)  # degenerate triangle: NaN for this view only
-    return q**-0.5, (-0.5 * q**-1.5)[..., None, None] * grad
+    f, df = _inverse_sqrt(q)
+    return f, df[..., None, None] * grad
 
 
 def select_triangles(
@@ -197,10 +247,25 @@ def select_triangles(
 
 @functools.lru_cache(maxsize=16)
 def _term_points(triangles: tuple[tuple[int, int, int], ...], n: int) -> np.ndarray:
-    """The point of each chain-rule term: triangle vertices, segment ends, centroid (x, y)."""
-    idx = np.concatenate([np.ravel(triangles), _segments(n).ravel(), np.repeat(np.arange(n), 2)])
+    """The point of each chain-rule term of ``value_and_interaction``, in its order.
+
+    Triangle vertices (vertex-major), segment ends (start points, then ends), centroid
+    (x of every point, then y).
+    """
+    ends = _segments(n).T.ravel()
+    idx = np.concatenate([np.asarray(triangles).T.ravel(), ends, np.tile(np.arange(n), 2)])
     idx.flags.writeable = False
     return idx
+
+
+@functools.lru_cache(maxsize=16)
+def _centroid_gradients(n: int) -> np.ndarray:
+    """(3, 2n, 1) d x_sg / d Xs_h = e_x (n terms), then d y_sg / d Xs_h = e_y."""
+    g = np.zeros((3, 2, n, 1))
+    g[0, 0] = g[1, 1] = 1.0
+    g = g.reshape(3, 2 * n, 1)
+    g.flags.writeable = False
+    return g
 
 
 _END_SIGN = np.array([-1.0, 1.0])
@@ -279,34 +344,39 @@ class SphereFeatures:
     def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
         return _translation_invariants(s, self._tri, self.translation)
 
+    def _translation3(self, s: Rays, sc: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Invariants (T, B) and gradients (3, 3, T, B) (coordinate, vertex), coordinate-major."""
+        if self.translation == "sdelta":
+            q, grad = _area3(sc[:, self._tri.T])
+        else:
+            i1, g = invariant_i1(s.reshape(-1, *s.shape[-2:]), self._tri)
+            q, grad = i1.T, g.transpose(3, 2, 1, 0)
+        f, df = _inverse_sqrt(q)
+        return f, df * grad
+
     @staticmethod
     def _orientation(s: Rays, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
         """Segment orientations (..., M) on the perspective plane (eq. 34) and d theta/d Xs.
 
         Returns the gradients as (..., M, 2, 3): with respect to both end points.
         """
-        z = np.where(s[..., 2] > 0, s[..., 2], np.nan)  # behind the perspective plane
-        m = s[..., :2] / z[..., None]
-        m_ends, z_ends = m[..., seg, :], z[..., seg]  # (..., M, 2, 2), (..., M, 2)
-        d = m_ends[..., 1, :] - m_ends[..., 0, :]
-        theta = np.arctan2(d[..., 1], d[..., 0])
-        d2 = np.einsum("...i,...i->...", d, d)
-        d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
-        # d theta = (dx d(dy) - dy d(dx)) / d^2 = w . dm, and dm/ds = [[1/z, 0, -x/z],
-        # [0, 1/z, -y/z]]: w^T dm/ds = (w_x, w_y, -w.m) / z, negated at the start point
-        w = np.stack([-d[..., 1], d[..., 0]], axis=-1) / d2[..., None]  # (..., M, 2)
-        grad = np.empty(z_ends.shape + (3,))
-        grad[..., :2] = w[..., None, :]
-        grad[..., 2] = -np.einsum("...ki,...i->...k", m_ends, w)
-        grad /= (z_ends * _END_SIGN)[..., None]
-        return theta, grad
+        sc, batch = _coordinate_major(s)
+        theta, grad = _orientation3(sc, seg)
+        M = len(seg)
+        return theta.T.reshape(batch + (M,)), grad.transpose(3, 2, 1, 0).reshape(batch + (M, 2, 3))
+
+    def _value3(self, s: Rays) -> tuple:
+        """Coordinate-major rays, features (T + 2 + M, B), and the gradients of f and theta."""
+        sc, batch = _coordinate_major(s)
+        f, g_tr = self._translation3(s, sc)
+        theta, g_th = _orientation3(sc, _segments(s.shape[-2]))
+        centroid = sc[:2].sum(axis=1) / s.shape[-2]  # np.mean's sum and division
+        value = np.concatenate([f, centroid, theta]).T.reshape(batch + (-1,))
+        return sc, batch, value, g_tr, g_th
 
     def value(self, uv: Pixels) -> FloatArray:
         """Raw features (..., T + 2 + M): translation invariants, centroid, segment angles."""
-        _, s = self._lift(uv)
-        f, _ = self._translation(s)
-        theta, _ = self._orientation(s, _segments(s.shape[-2]))
-        return np.concatenate([f, s[..., :2].mean(axis=-2), theta], axis=-1)
+        return self._value3(self._lift(uv)[1])[2]
 
     def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """(..., T + 3) error: invariants and centroid differences, mean wrapped angle error."""
@@ -328,22 +398,22 @@ class SphereFeatures:
         if np.any(depth <= 0):
             raise ValueError("depth estimates must be > 0")
         m, s = self._lift(uv)
-        r = np.linalg.norm(self.camera.ray_to_point(m, depth), axis=-1)
-        tri, seg = self._tri, _segments(s.shape[-2])
-        f, g_tr = self._translation(s)  # (..., T), (..., T, 3, 3)
-        theta, g_th = self._orientation(s, seg)  # (..., M), (..., M, 2, 3)
-        batch, N, T, M = s.shape[:-2], s.shape[-2], len(tri), len(seg)
-        # the centroid's gradients: e_x and e_y at every point
-        g_c = np.broadcast_to(np.eye(2, 3), batch + (N, 2, 3))
-        g = np.concatenate([x.reshape(batch + (-1, 3)) for x in (g_tr, g_th, g_c)], axis=-2)
+        N = s.shape[-2]
+        r = np.linalg.norm(self.camera.ray_to_point(m, depth), axis=-1).reshape(-1, N).T
+        sc, batch, value, g_tr, g_th = self._value3(s)
+        T, M, B = len(self._tri), len(_segments(N)), sc.shape[-1]
+        K_tr, K_th = 3 * T, 2 * M  # chain-rule terms: 3 per triangle, 2 per segment
+        g = np.empty((3, K_tr + K_th + 2 * N, B))
+        g[:, :K_tr] = g_tr.reshape(3, K_tr, B)
+        g[:, K_tr : K_tr + K_th] = g_th.reshape(3, K_th, B)
+        g[:, K_tr + K_th :] = _centroid_gradients(N)
         idx = _term_points(self._tri_key, N)
-        rows = _chain_rows(g, s[..., idx, :], r[..., idx])
-        L = np.empty(batch + (T + 3, 6))
-        L[..., :T, :] = rows[..., : 3 * T, :].reshape(batch + (T, 3, 6)).sum(axis=-2)
-        L[..., T + 2, :] = rows[..., 3 * T : 3 * T + 2 * M, :].sum(axis=-2) / M
-        L[..., T : T + 2, :] = rows[..., 3 * T + 2 * M :, :].reshape(batch + (N, 2, 6)).mean(-3)
-        value = np.concatenate([f, s[..., :2].mean(axis=-2), theta], axis=-1)
-        return value, L
+        rows = _chain_rows3(g, sc[:, idx], r[idx])  # (6, K, B)
+        L = np.empty((B, T + 3, 6))
+        L[:, :T] = rows[:, :K_tr].reshape(6, 3, T, B).sum(axis=1).T
+        L[:, T : T + 2] = (rows[:, K_tr + K_th :].reshape(6, 2, N, B).sum(axis=2) / N).T
+        L[:, T + 2] = rows[:, K_tr : K_tr + K_th].sum(axis=1).T / M
+        return value, L.reshape(batch + (T + 3, 6))
 
 
 def make_sphere_features(
