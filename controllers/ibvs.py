@@ -247,22 +247,20 @@ class IBVS:
         e = self.features.error(s, self._reference("s_star", runs))
         if self.interaction == "desired":
             L = np.broadcast_to(L_star, e.shape + (6,))
-        lam = (
-            self.gain(e)
-            if isinstance(self.gain, AdaptiveGain)
-            else np.full(e.shape[:-1], self.gain)
-        )
-        # a degenerate view (NaN features) gives a NaN twist for its run only
-        ok = np.all(np.isfinite(L), axis=(-2, -1)) & np.all(np.isfinite(e), axis=-1)
-        if strict and not ok.all():
-            raise ValueError(_nan_reason(self.features.name, uv, ok))
+        # a scalar gain multiplies as the array of it would, without making the array
+        adaptive = isinstance(self.gain, AdaptiveGain)
+        lam = self.gain(e).reshape(-1, 1) if adaptive else self.gain
         Lf, ef = L.reshape(-1, *L.shape[-2:]), e.reshape(-1, e.shape[-1])
-        lamf, okf = lam.reshape(-1, 1), ok.reshape(-1)
-        if okf.all():
-            vf = -lamf * pseudo_inverse_apply(Lf, ef, self.pinv_threshold)
+        if np.isfinite(Lf).all() and np.isfinite(ef).all():  # the common case, no masks
+            vf = -lam * pseudo_inverse_apply(Lf, ef, self.pinv_threshold)
         else:
-            vf = np.full((len(okf), 6), np.nan)
-            vf[okf] = -lamf[okf] * pseudo_inverse_apply(Lf[okf], ef[okf], self.pinv_threshold)
+            # a degenerate view (NaN features) gives a NaN twist for its run only
+            ok = np.isfinite(Lf).all(axis=(-2, -1)) & np.isfinite(ef).all(axis=-1)
+            if strict:
+                raise ValueError(_nan_reason(self.features.name, uv, ok.reshape(e.shape[:-1])))
+            vf = np.full((len(ok), 6), np.nan)
+            lam_ok = lam[ok] if adaptive else lam
+            vf[ok] = -lam_ok * pseudo_inverse_apply(Lf[ok], ef[ok], self.pinv_threshold)
         return vf.reshape(e.shape[:-1] + (6,)), e
 
 
