@@ -84,8 +84,8 @@ def _coordinate_major(s: Rays) -> tuple[FloatArray, tuple[int, ...]]:
 
 
 def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Cross products of coordinate-major vectors (3, ...): ``np.cross``'s arithmetic."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    """Cross products of coordinate-major vectors (3, ...) of one shape, as ``np.cross``."""
+    out = np.empty(a.shape)
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
