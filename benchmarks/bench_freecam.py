@@ -1,4 +1,6 @@
-"""Batched free-camera servoing vs the same runs one at a time, as a ratio in one process.
+"""Batched free-camera servoing vs the same runs one at a time, as a ratio in one process,
+and the control law's pseudo-inverse (normal equations, ``pseudo_inverse_apply``) against
+``np.linalg.pinv`` (an SVD per run) on the runs' interaction matrices.
 
 python benchmarks/bench_freecam.py [--runs 200] [--repeats 3]
 """
@@ -10,6 +12,7 @@ import numpy as np
 
 from vsgym.cameras import PinholeCamera
 from vsgym.controllers import IBVS, make_features
+from vsgym.controllers.ibvs import PINV_THRESHOLD, pseudo_inverse_apply
 from vsgym.freecam import random_start_poses, run_servo
 from vsgym.geometry import invert, transform_points
 from vsgym.targets import get_target
@@ -56,6 +59,24 @@ def main():
         f"{1e6 * t_loop / iters:.1f} us per run-iteration)"
     )
     print(f"  speed-up of batching: {t_loop / t_batch:.1f}x")
+
+    X0 = transform_points(invert(starts), tgt.points)
+    uv0, _ = cam.project(X0)
+    s, L = ctrl.features.value_and_interaction(uv0, cam.depth(X0))
+    e = ctrl.features.error(s, ctrl.s_star)
+    reps = 20 * args.repeats
+
+    def fast():
+        return pseudo_inverse_apply(L, e)
+
+    def svd():
+        return (np.linalg.pinv(L, rcond=PINV_THRESHOLD) @ e[..., None])[..., 0]
+
+    t_fast = best_of(reps, fast)
+    t_svd = best_of(reps, svd)
+    print(f"L^+ e of {args.runs} interaction matrices {L.shape[1:]} (best of {reps}):")
+    print(f"  normal equations: {1e6 * t_fast:7.0f} us   np.linalg.pinv: {1e6 * t_svd:7.0f} us")
+    print(f"  ratio: {t_svd / t_fast:.1f}x, largest difference {np.abs(fast() - svd()).max():.1e}")
 
 
 if __name__ == "__main__":
