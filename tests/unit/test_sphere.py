@@ -237,3 +237,42 @@ def test_bad_inputs():
     ctrl = IBVS(feats, good, np.ones(4), depth="desired")
     v, _ = ctrl.twist(np.stack([good, repeated]))
     assert np.isfinite(v[0]).all() and np.isnan(v[1]).all()
+
+
+@pytest.mark.parametrize("camera", CAMERAS, ids=list(CAMERAS))
+@pytest.mark.parametrize("name", ["sdelta", "it-all"])
+def test_batched_value_and_interaction_equal_the_chain_rule_view_by_view(camera, name):
+    """The one-pass batched kernel against eq. (9)'s (N, 3, 6) matrices, one view at a time."""
+    cam, tgt = CAMERAS[camera], get_target("tahri6")
+    feats = make_features(name, cam, tgt)
+    X = np.stack(list(views(tgt, 6, seed=5))).reshape(2, 3, tgt.n_points, 3)
+    uv, _ = cam.project(X)
+    value, L = feats.value_and_interaction(uv, cam.depth(X))
+    assert value.shape[:2] == L.shape[:2] == (2, 3)
+    seg = np.array(list(itertools.combinations(range(tgt.n_points), 2)))
+    tri = np.array(feats.triangles)
+    for i, j in itertools.product(range(2), range(3)):
+        s = unit(X[i, j])
+        Ls = sphere_point_interaction(s, np.linalg.norm(X[i, j], axis=-1))
+        q, g = (triangle_area if feats.translation == "sdelta" else invariant_i1)(s, tri)
+        L_tr = np.einsum("tkc,tkcj->tj", (-0.5 * q**-1.5)[:, None, None] * g, Ls[tri])
+        _, g_th = feats._orientation(s, seg)
+        L_th = np.einsum("mkc,mkcj->mj", g_th, Ls[seg]).mean(axis=0)
+        L_ref = np.concatenate([L_tr, Ls[:, :2].mean(axis=0), L_th[None]])
+        np.testing.assert_allclose(L[i, j], L_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(value[i, j], feats.value(uv[i, j]))
+        L_one = feats.interaction(uv[i, j], cam.depth(X[i, j]))  # sums may group otherwise
+        np.testing.assert_allclose(L[i, j], L_one, rtol=1e-13, atol=1e-15)
+
+
+def test_a_degenerate_view_is_nan_in_its_run_only():
+    cam, tgt = CAMERAS["unified"], get_target("square")
+    feats = make_features("sdelta", cam, tgt)
+    X = np.stack(list(views(tgt, 3, seed=6)))
+    X[1, 0] = [0.3, 0.2, -0.05]  # point 0 of view 1 behind the perspective plane, in view
+    uv, valid = cam.project(X)
+    assert valid.all()
+    value, L = feats.value_and_interaction(uv, cam.depth(X))
+    assert np.isfinite(L[[0, 2]]).all() and np.isfinite(value[[0, 2]]).all()
+    assert np.isnan(L[1, -1]).all()  # the orientation row
+    assert np.isfinite(L[1, :-1]).all()  # translation and centroid rows still defined
