@@ -287,13 +287,44 @@ def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray
     Lt = L.swapaxes(-1, -2)
     A = Lt @ L
     n = A.shape[-1]
-    try:
-        Ai = np.linalg.inv(A)
-    except np.linalg.LinAlgError:  # an exactly singular member: the stack takes the SVD
-        return Lt, A, np.zeros(len(L), dtype=bool)
+    if len(A) >= _SPD_INVERSE_MIN_BATCH:
+        Ai = _spd_inverse(A)
+    else:
+        try:
+            Ai = np.linalg.inv(A)
+        except np.linalg.LinAlgError:  # an exactly singular member: the stack takes the SVD
+            return Lt, A, np.zeros(len(L), dtype=bool)
     c1 = np.abs(A).sum(axis=-2).max(axis=-1) * np.abs(Ai).sum(axis=-2).max(axis=-1)
     good = n * c1 <= min(NORMAL_EQUATIONS_MAX_COND, rcond**-2)  # False for NaN
     return Lt, Ai, good
+
+
+_SPD_INVERSE_MIN_BATCH = 64
+"""From this many matrices on, ``_spd_inverse`` beats ``np.linalg.inv`` (one LAPACK call
+per matrix, about 1.5 us each here)."""
+
+
+def _spd_inverse(A: FloatArray) -> FloatArray:
+    """Inverses of symmetric positive definite matrices (B, n, n), all B at once.
+
+    Gauss-Jordan elimination without pivoting (stable for positive definite matrices),
+    each step one numpy operation over the whole stack (stored matrix-major, (n, n, B)).
+    A singular or indefinite member gets non-finite or huge entries, which the condition
+    bound of ``_normal_inverse`` rejects.
+    """
+    n = A.shape[-1]
+    M = np.ascontiguousarray(A.transpose(1, 2, 0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for k in range(n):
+            pivot_inv = 1.0 / M[k, k]
+            M[k, k] = 1.0
+            M[k] *= pivot_inv
+            column = M[:, k].copy()
+            column[k] = 0.0
+            M[:, k] = 0.0
+            M[k, k] = pivot_inv
+            M -= column[:, None, :] * M[k][None, :, :]
+    return M.transpose(2, 0, 1)
 
 
 def _stack(L: FloatArray) -> FloatArray:

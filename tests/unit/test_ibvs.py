@@ -119,10 +119,14 @@ def _pinv_cases():
         "mixed": np.concatenate([full[:10], deficient[:5], tiny, ill, full[10:20]]),
         "zero-column": zero_col,
         "single": full[0],
+        # a stack large enough for the batched Gauss-Jordan inverse, every kind mixed in
+        "mixed-large": np.concatenate([full[:60], deficient, tiny, ill, zero_col]),
     }
 
 
-@pytest.mark.parametrize("case", ["full-rank", "rank-deficient", "mixed", "zero-column", "single"])
+@pytest.mark.parametrize(
+    "case", ["full-rank", "rank-deficient", "mixed", "zero-column", "single", "mixed-large"]
+)
 def test_fast_pseudo_inverse_equals_numpy_pinv(case):
     from vsgym.controllers.ibvs import PINV_THRESHOLD, pseudo_inverse, pseudo_inverse_apply
 
