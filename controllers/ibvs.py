@@ -235,7 +235,6 @@ class IBVS:
             error: (..., k) feature error s - s*.
         """
         uv = float_array("uv", uv, self.uv_star.shape[-2:])
-        L_star = self._reference("L_star", runs)
         if self.interaction == "desired":
             s = self.features.value(uv)
         else:
@@ -243,10 +242,10 @@ class IBVS:
                 self.features, uv, self.depth_estimate(uv, true_depth, runs)
             )  # fmt: skip
             if self.interaction == "mean":
-                L = 0.5 * (L + L_star)
+                L = 0.5 * (L + self._reference("L_star", runs))
         e = self.features.error(s, self._reference("s_star", runs))
         if self.interaction == "desired":
-            L = np.broadcast_to(L_star, e.shape + (6,))
+            L = np.broadcast_to(self._reference("L_star", runs), e.shape + (6,))
         # a scalar gain multiplies as the array of it would, without making the array
         adaptive = isinstance(self.gain, AdaptiveGain)
         lam = self.gain(e).reshape(-1, 1) if adaptive else self.gain
