@@ -12,7 +12,6 @@ import numpy as np
 
 from vsgym.cameras import PinholeCamera
 from vsgym.controllers import IBVS, make_features
-from vsgym.controllers.ibvs import PINV_THRESHOLD, pseudo_inverse_apply
 from vsgym.freecam import random_start_poses, run_servo
 from vsgym.geometry import invert, transform_points
 from vsgym.targets import get_target
@@ -27,17 +26,25 @@ def best_of(repeats, fn):
     return min(times)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--runs", type=int, default=200)
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
+def workload(runs):
+    """The benchmark's IBVS (points, ``tahri6``), camera, target and ``runs`` start poses.
+
+    Uses only what every revision has, for ``time_table1.py`` under ``bench_against.py``.
+    """
     cam = PinholeCamera(800, 400, 400, 800, 800)
     tgt = get_target("tahri6")
     X = transform_points(invert(tgt.desired_pose), tgt.points)
     uv_star, _ = cam.project(X)
     ctrl = IBVS(make_features("points", cam), uv_star, cam.depth(X), gain=0.1)
-    starts = random_start_poses(np.random.default_rng(0), tgt, cam, args.runs)
+    return ctrl, cam, tgt, random_start_poses(np.random.default_rng(0), tgt, cam, runs)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    ctrl, cam, tgt, starts = workload(args.runs)
 
     def batched():
         return run_servo(ctrl, cam, tgt, starts, max_iter=300, record=False)
@@ -59,6 +66,8 @@ def main():
         f"{1e6 * t_loop / iters:.1f} us per run-iteration)"
     )
     print(f"  speed-up of batching: {t_loop / t_batch:.1f}x")
+
+    from vsgym.controllers.ibvs import PINV_THRESHOLD, pseudo_inverse_apply
 
     X0 = transform_points(invert(starts), tgt.points)
     uv0, _ = cam.project(X0)
