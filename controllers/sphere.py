@@ -325,10 +325,10 @@ class SphereFeatures:
         object.__setattr__(self, "_tri", tri)
         object.__setattr__(self, "_tri_key", tuple(map(tuple, tri.tolist())))
 
-    @property
+    @functools.cached_property
     def n_points(self) -> int:
         """Number of points the feature set expects (largest index + 1)."""
-        return int(self._tri.max()) + 1
+        return int(self._tri.max()) + 1  # cached: every lift checks it
 
     def _lift(self, uv: Pixels) -> tuple[FloatArray, Rays]:
         """Normalized coordinates and rays of the pixels (``camera.lift``, normalizing once)."""
@@ -337,7 +337,7 @@ class SphereFeatures:
             raise ValueError(f"uv has {uv.shape[-2]} points, the triangles need {self.n_points}")
         m = self.camera.normalize(uv)
         s, valid = self.camera._lift_normalized(m)
-        if not np.all(valid):
+        if not valid.all():
             raise ValueError("uv contains pixels that are not rays of the camera model")
         return m, s
 
