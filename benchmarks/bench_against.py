@@ -7,8 +7,10 @@ as the installed package (``[tool.setuptools.package-dir]``: ``vsgym/`` with
 ``controllers``, ``envs`` and ``training`` inside), and SCRIPT runs ``--repeats`` times
 with each tree in turn, REV first (``PYTHONPATH`` puts REV's package ahead of this
 checkout's editable install). SCRIPT prints lines ``RESULT <name> <seconds>``; the best
-of each name and tree, and their ratio, are printed. Alternating makes a change of the
-machine's load reach both trees alike (a shared 2-core machine swings 2x in minutes).
+of each name and tree, and their ratio, are printed. Lines ``DIGEST <name> <value>`` (a
+digest of what the timed work computed) are compared: the trees must agree on them.
+Alternating makes a change of the machine's load reach both trees alike (a shared 2-core
+machine swings 2x in minutes).
 
 Example, Table I before and after a change::
 
@@ -44,7 +46,8 @@ def export(rev: str, dest: Path) -> Path:
     return pkg
 
 
-def timings(script: str, args: list[str], pythonpath: str | None) -> dict[str, float]:
+def timings(script: str, args: list[str], pythonpath: str | None) -> tuple[dict, dict]:
+    """SCRIPT's ``RESULT`` timings {name: seconds} and ``DIGEST`` values {name: text}."""
     env = dict(os.environ)
     if pythonpath:
         env["PYTHONPATH"] = pythonpath
@@ -52,7 +55,10 @@ def timings(script: str, args: list[str], pythonpath: str | None) -> dict[str, f
         [sys.executable, script, *args], env=env, cwd=tempfile.gettempdir(),
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
-    return {m[0]: float(m[1]) for m in re.findall(r"^RESULT (\S+) (\S+)$", out, re.M)}
+    found = {
+        kind: dict(re.findall(rf"^{kind} (\S+) (\S+)$", out, re.M)) for kind in ("RESULT", "DIGEST")
+    }
+    return {k: float(v) for k, v in found["RESULT"].items()}, found["DIGEST"]
 
 
 def main():
@@ -64,17 +70,26 @@ def main():
     args = ap.parse_args()
     script = str(Path(args.script).resolve())
     best = {"before": {}, "after": {}}
+    digests = {"before": set(), "after": set()}
     with tempfile.TemporaryDirectory() as tmp:
         pkg = str(export(args.rev, Path(tmp)))
         for r in range(args.repeats):
             for label, path in (("before", pkg), ("after", None)):
-                for name, t in timings(script, args.script_args, path).items():
+                times, digest = timings(script, args.script_args, path)
+                digests[label].update(digest.items())
+                for name, t in times.items():
                     best[label][name] = min(t, best[label].get(name, float("inf")))
                     print(f"round {r + 1} {label:6s} {name}: {t:.4g} s", flush=True)
     print(f"best of {args.repeats}, {args.rev} (before) against this tree (after):")
     for name, t in best["after"].items():
         t0 = best["before"].get(name, float("nan"))
         print(f"  {name}: {t0:.4g} s -> {t:.4g} s   {t0 / t:.2f}x")
+    if digests["before"] or digests["after"]:
+        same = digests["before"] == digests["after"]
+        print(
+            "digests:",
+            "the same" if same else f"DIFFER {sorted(digests['before'] ^ digests['after'])}",
+        )
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """Wall time of Table I (both rows, 6 x 600 runs, batched) and of the ``bench_freecam``
-workload per run-iteration, as ``RESULT`` lines for ``bench_against.py``.
+workload per run-iteration, as ``RESULT`` lines for ``bench_against.py``, and a digest of
+Table I's outcome (rates, failure counts, median iterations) as a ``DIGEST`` line.
 
     python benchmarks/time_table1.py [--repeats 3]
 
@@ -8,6 +9,8 @@ Uses only what every revision has (``convergence_study``, ``run_servo``), so tha
 """
 
 import argparse
+import hashlib
+import json
 import time
 
 import numpy as np
@@ -19,14 +22,23 @@ from vsgym.freecam import run_servo
 from vsgym.targets import get_target
 
 
-def table1() -> float:
+def table1() -> tuple[float, str]:
+    """Seconds for Table I, and a digest of what its two rows report."""
     t0 = time.perf_counter()
-    for noisy in (False, True):
+    rows = [
         convergence_study(
-            get_target("square"), make_camera("pinhole"), ["sdelta", "it", "points"],
-            runs=600, seed=0, noisy=noisy,
+            get_target("square"),
+            make_camera("pinhole"),
+            ["sdelta", "it", "points"],
+            runs=600,
+            seed=0,
+            noisy=noisy,
         )  # fmt: skip
-    return time.perf_counter() - t0
+        for noisy in (False, True)
+    ]
+    seconds = time.perf_counter() - t0
+    outcome = [[r.rates, r.failures, r.median_iterations] for r in rows]
+    return seconds, hashlib.sha256(json.dumps(outcome, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def per_run_iteration(repeats: int) -> float:
@@ -46,7 +58,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     print(f"RESULT run-iteration {per_run_iteration(args.repeats):.6g}", flush=True)
-    print(f"RESULT table1 {table1():.4g}", flush=True)
+    seconds, digest = table1()
+    print(f"RESULT table1 {seconds:.4g}", flush=True)
+    print(f"DIGEST table1 {digest}", flush=True)
 
 
 if __name__ == "__main__":
