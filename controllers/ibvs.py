@@ -27,6 +27,8 @@ __all__ = [
     "DEPTH_MODES",
     "PINV_THRESHOLD",
     "MIN_POINT_DISTANCE",
+    "pseudo_inverse",
+    "pseudo_inverse_apply",
 ]
 
 PINV_THRESHOLD = 1e-6
@@ -34,6 +36,11 @@ PINV_THRESHOLD = 1e-6
 L_hat^+ (as ViSP's ``vpServo::setPseudoInverseThreshold``, whose default it is). NumPy's
 default (1e-15 * size) inverts a nearly singular matrix: four points 1e-9 px apart gave
 a twist of 7e10."""
+
+NORMAL_EQUATIONS_MAX_COND = 1e6
+"""Largest bound on cond(L^T L) = cond(L)^2 for which ``pseudo_inverse`` takes L^+ from the
+normal equations, (L^T L)^-1 L^T: their relative error grows as cond(L)^2 eps, about 1e-10
+here (against about 1e-13 for Table I's typical cond(L) of 10-100)."""
 
 MIN_POINT_DISTANCE = 1e-6
 """Pixels: two reference points closer than this are one point (a degenerate target)."""
@@ -228,32 +235,149 @@ class IBVS:
             error: (..., k) feature error s - s*.
         """
         uv = float_array("uv", uv, self.uv_star.shape[-2:])
-        s = self.features.value(uv)
-        e = self.features.error(s, self._reference("s_star", runs))
-        L_star = self._reference("L_star", runs)
         if self.interaction == "desired":
-            L = np.broadcast_to(L_star, e.shape + (6,))
+            s = self.features.value(uv)
         else:
-            L = self.features.interaction(uv, self.depth_estimate(uv, true_depth, runs))
+            s, L = _value_and_interaction(
+                self.features, uv, self.depth_estimate(uv, true_depth, runs)
+            )  # fmt: skip
             if self.interaction == "mean":
-                L = 0.5 * (L + L_star)
-        lam = (
-            self.gain(e)
-            if isinstance(self.gain, AdaptiveGain)
-            else np.full(e.shape[:-1], self.gain)
-        )
-        # a degenerate view (NaN features) gives a NaN twist for its run only
-        ok = np.all(np.isfinite(L), axis=(-2, -1)) & np.all(np.isfinite(e), axis=-1)
-        if strict and not ok.all():
-            raise ValueError(_nan_reason(self.features.name, uv, ok))
-        v = np.full(e.shape[:-1] + (6,), np.nan)
+                L = 0.5 * (L + self._reference("L_star", runs))
+        e = self.features.error(s, self._reference("s_star", runs))
+        if self.interaction == "desired":
+            L = np.broadcast_to(self._reference("L_star", runs), e.shape + (6,))
+        # a scalar gain multiplies as the array of it would, without making the array
+        adaptive = isinstance(self.gain, AdaptiveGain)
+        lam = self.gain(e).reshape(-1, 1) if adaptive else self.gain
         Lf, ef = L.reshape(-1, *L.shape[-2:]), e.reshape(-1, e.shape[-1])
-        okf = ok.reshape(-1)
-        vf = v.reshape(-1, 6)
-        vf[okf] = -lam.reshape(-1)[okf, None] * np.einsum(
-            "bij,bj->bi", np.linalg.pinv(Lf[okf], rcond=self.pinv_threshold), ef[okf]
-        )
-        return vf.reshape(v.shape), e
+        if np.isfinite(Lf).all() and np.isfinite(ef).all():  # the common case, no masks
+            vf = -lam * pseudo_inverse_apply(Lf, ef, self.pinv_threshold)
+        else:
+            # a degenerate view (NaN features) gives a NaN twist for its run only
+            ok = np.isfinite(Lf).all(axis=(-2, -1)) & np.isfinite(ef).all(axis=-1)
+            if strict:
+                raise ValueError(_nan_reason(self.features.name, uv, ok.reshape(e.shape[:-1])))
+            vf = np.full((len(ok), 6), np.nan)
+            lam_ok = lam[ok] if adaptive else lam
+            vf[ok] = -lam_ok * pseudo_inverse_apply(Lf[ok], ef[ok], self.pinv_threshold)
+        return vf.reshape(e.shape[:-1] + (6,)), e
+
+
+def _value_and_interaction(
+    features: FeatureSet, uv: Pixels, depth: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Features and interaction matrix, in one pass where the feature set offers one."""
+    both = getattr(features, "value_and_interaction", None)
+    if both is not None:
+        return both(uv, depth)
+    return features.value(uv), features.interaction(uv, depth)
+
+
+def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """L^T, (L^T L)^-1 of a stack (B, k, n), and the members for which they give L^+.
+
+    A member qualifies when a bound on cond(L^T L), n ||A||_1 ||A^-1||_1 (the 2-norm
+    condition is at most n times the 1-norm one), is within ``NORMAL_EQUATIONS_MAX_COND``
+    and within 1 / rcond^2 (so that SVD's cutoff would keep every singular value). Near a
+    local minimum the twist is a small difference of large terms and its rounding decides
+    when the run stalls: the cheaper bound tr(A) ||A^-1||_F let one more member through
+    and moved one stall of Table II (fisheye) by 449 iterations; this one moves none.
+    """
+    Lt = L.swapaxes(-1, -2)
+    A = Lt @ L
+    n = A.shape[-1]
+    if len(A) >= _SPD_INVERSE_MIN_BATCH:
+        Ai = _spd_inverse(A)
+    else:
+        try:
+            Ai = np.linalg.inv(A)
+        except np.linalg.LinAlgError:  # an exactly singular member: the stack takes the SVD
+            return Lt, A, np.zeros(len(L), dtype=bool)
+    c1 = np.abs(A).sum(axis=-2).max(axis=-1) * np.abs(Ai).sum(axis=-2).max(axis=-1)
+    good = n * c1 <= min(NORMAL_EQUATIONS_MAX_COND, rcond**-2)  # False for NaN
+    return Lt, Ai, good
+
+
+_SPD_INVERSE_MIN_BATCH = 64
+"""From this many matrices on, ``_spd_inverse`` beats ``np.linalg.inv`` (one LAPACK call
+per matrix, about 1.5 us each here)."""
+
+
+def _spd_inverse(A: FloatArray) -> FloatArray:
+    """Inverses of symmetric positive definite matrices (B, n, n), all B at once.
+
+    Gauss-Jordan elimination without pivoting (stable for positive definite matrices),
+    each step one numpy operation over the whole stack (stored matrix-major, (n, n, B)).
+    A singular or indefinite member gets non-finite or huge entries, which the condition
+    bound of ``_normal_inverse`` rejects.
+    """
+    n = A.shape[-1]
+    M = np.ascontiguousarray(A.transpose(1, 2, 0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for k in range(n):
+            pivot_inv = 1.0 / M[k, k]
+            M[k, k] = 1.0
+            M[k] *= pivot_inv
+            column = M[:, k].copy()
+            column[k] = 0.0
+            M[:, k] = 0.0
+            M[k, k] = pivot_inv
+            M -= column[:, None, :] * M[k][None, :, :]
+    return M.transpose(2, 0, 1)
+
+
+def _stack(L: FloatArray) -> FloatArray:
+    L = np.asarray(L, dtype=float)
+    if L.ndim < 2:
+        raise ValueError(f"L must be (..., k, n), got shape {L.shape}")
+    return L.reshape(-1, *L.shape[-2:])
+
+
+def pseudo_inverse(L: FloatArray, rcond: float = PINV_THRESHOLD) -> FloatArray:
+    """``np.linalg.pinv(L, rcond)`` of a stack (..., k, n), at a fraction of its cost.
+
+    Members of full column rank and moderate condition (``NORMAL_EQUATIONS_MAX_COND``)
+    use (L^T L)^-1 L^T, one batched n x n inverse instead of an SVD each; the others
+    (rank-deficient, ill-conditioned, non-finite, or k < n) take ``np.linalg.pinv``.
+
+    Returns:
+        (..., n, k): L^+, equal to ``np.linalg.pinv``'s to about cond(L)^2 1e-16.
+    """
+    flat = _stack(L)
+    k, n = flat.shape[-2:]
+    if k < n or len(flat) == 0:
+        return np.linalg.pinv(np.asarray(L, dtype=float), rcond=rcond)
+    Lt, Ai, good = _normal_inverse(flat, rcond)
+    if good.all():
+        out = Ai @ Lt
+    else:
+        out = np.empty((len(flat), n, k))
+        out[good] = Ai[good] @ Lt[good]
+        out[~good] = np.linalg.pinv(flat[~good], rcond=rcond)
+    return out.reshape(np.shape(L)[:-2] + (n, k))
+
+
+def pseudo_inverse_apply(L: FloatArray, e: FloatArray, rcond: float = PINV_THRESHOLD) -> FloatArray:
+    """L^+ e for stacks L (..., k, n) and e (..., k): ``pseudo_inverse(L, rcond) @ e``.
+
+    The fast members solve the normal equations, (L^T L)^-1 (L^T e), without forming L^+.
+
+    Returns:
+        (..., n).
+    """
+    flat = _stack(L)
+    k, n = flat.shape[-2:]
+    ef = np.asarray(e, dtype=float).reshape(-1, k, 1)
+    if k < n or len(flat) == 0:
+        return (pseudo_inverse(flat, rcond) @ ef).reshape(np.shape(L)[:-2] + (n,))
+    Lt, Ai, good = _normal_inverse(flat, rcond)
+    if good.all():
+        out = Ai @ (Lt @ ef)
+    else:
+        out = np.empty((len(flat), n, 1))
+        out[good] = Ai[good] @ (Lt[good] @ ef[good])
+        out[~good] = np.linalg.pinv(flat[~good], rcond=rcond) @ ef[~good]
+    return out.reshape(np.shape(L)[:-2] + (n,))
 
 
 def _check_distinct(uv_star: Pixels) -> None:

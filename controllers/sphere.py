@@ -73,6 +73,84 @@ def sphere_point_interaction(s: Rays, r: FloatArray) -> FloatArray:
     return np.concatenate([-P / r[..., None, None], skew(s)], axis=-1)
 
 
+# The hot kernels keep points coordinate-major, (3, N, B): coordinate, point, run. Each
+# operation then runs over the B runs contiguously, where the (B, N, 3) layout had numpy
+# loop over axes of length 3 (a sum over such an axis costs several times three slices).
+
+
+def _coordinate_major(s: Rays) -> tuple[FloatArray, tuple[int, ...]]:
+    """(..., N, 3) points -> a contiguous (3, N, B) copy, and the batch shape (...)."""
+    return np.ascontiguousarray(s.reshape(-1, *s.shape[-2:]).transpose(2, 1, 0)), s.shape[:-2]
+
+
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products of coordinate-major vectors (3, ...) of one shape, as ``np.cross``."""
+    out = np.empty(a.shape)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+def _area3(P: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``triangle_area`` of vertices P (3, 3, T, B): coordinate, vertex, triangle, run."""
+    a, b = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    h = _cross3(a, b)
+    norm = np.sqrt(h[0] * h[0] + h[1] * h[1] + h[2] * h[2])
+    n = h / np.where(norm > 0, norm, 1.0)  # a degenerate triangle has no normal
+    # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
+    grad = np.empty(P.shape)
+    grad[:, 1] = _cross3(b, n)
+    grad[:, 2] = _cross3(n, a)
+    grad[:, 1:] *= 0.5
+    grad[:, 0] = -(grad[:, 1] + grad[:, 2])
+    return 0.5 * norm, grad
+
+
+def _orientation3(sc: FloatArray, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """Segment orientations (M, B) of points sc (3, N, B) and d theta / d Xs (3, 2, M, B).
+
+    The gradient's axes: coordinate, end point (start, end), segment, run.
+    """
+    z = np.where(sc[2] > 0, sc[2], np.nan)  # behind the perspective plane
+    mx, my = sc[0] / z, sc[1] / z
+    ends = seg.T  # (2, M)
+    xe, ye, ze = mx[ends], my[ends], z[ends]  # (2, M, B)
+    dx, dy = xe[1] - xe[0], ye[1] - ye[0]
+    theta = np.arctan2(dy, dx)
+    d2 = dx * dx + dy * dy
+    d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
+    # d theta = (dx d(dy) - dy d(dx)) / d^2 = w . dm, and dm/ds = [[1/z, 0, -x/z],
+    # [0, 1/z, -y/z]]: w^T dm/ds = (w_x, w_y, -w.m) / z, negated at the start point
+    wx, wy = -dy / d2, dx / d2
+    ze = ze * _END_SIGN[:, None, None]
+    grad = np.empty((3,) + ze.shape)
+    grad[0] = wx / ze
+    grad[1] = wy / ze
+    grad[2] = -(xe * wx + ye * wy) / ze
+    return theta, grad
+
+
+def _chain_rows3(g: FloatArray, s: FloatArray, r: FloatArray) -> FloatArray:
+    """Rows g^T L_Xs of eq. (9) (6, K, B), gradients g and points s (3, K, B), ranges r (K, B).
+
+    g^T [-(I - s s^T)/r, [s]_x] = [((g.s) s - g)/r, g x s]: the chain rule of every sphere
+    feature, without forming the 3 x 6 matrices.
+    """
+    out = np.empty((6,) + r.shape)
+    gs = g[0] * s[0] + g[1] * s[1] + g[2] * s[2]
+    np.subtract(gs * s, g, out=out[:3])
+    out[:3] /= r
+    out[3:] = _cross3(g, s)
+    return out
+
+
+def _inverse_sqrt(q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """q^-1/2 and its derivative -q^-3/2 / 2; a degenerate q <= 0 gives NaN (that view only)."""
+    q = np.where(q > 0, q, np.nan)
+    return q**-0.5, -0.5 * q**-1.5
+
+
 def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
     """Area Delta of the triangles of sphere points (eq. 7) and its gradient.
 
@@ -84,15 +162,11 @@ def triangle_area(s: Rays, tri: np.ndarray) -> tuple[FloatArray, FloatArray]:
         delta: (..., T) areas.
         grad: (..., T, 3, 3) d Delta / d Xs of the three vertices (vertex, coordinate).
     """
-    p1, p2, p3 = (s[..., tri[:, k], :] for k in range(3))
-    a, b = p2 - p1, p3 - p1
-    h = np.cross(a, b)
-    norm = np.linalg.norm(h, axis=-1)
-    n = h / np.where(norm > 0, norm, 1.0)[..., None]  # a degenerate triangle has no normal
-    # dDelta/dX2 = (X31 x n)/2, dDelta/dX3 = (n x X21)/2, dDelta/dX1 = -(sum)
-    g2 = 0.5 * np.cross(b, n)
-    g3 = 0.5 * np.cross(n, a)
-    return 0.5 * norm, np.stack([-(g2 + g3), g2, g3], axis=-2)
+    sc, batch = _coordinate_major(np.asarray(s, dtype=float))
+    tri = np.asarray(tri)
+    delta, grad = _area3(sc[:, tri.T])
+    T = len(tri)
+    return delta.T.reshape(batch + (T,)), grad.transpose(3, 2, 1, 0).reshape(batch + (T, 3, 3))
 
 
 def invariant_i1(s: Rays, subsets: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -122,8 +196,8 @@ def _translation_invariants(
 ) -> tuple[FloatArray, FloatArray]:
     """s_delta or I_t of the triangles (..., T) and their gradients (..., T, 3, 3)."""
     q, grad = triangle_area(s, tri) if translation == "sdelta" else invariant_i1(s, tri)
-    q = np.where(q > 0, q, np.nan)  # degenerate triangle: NaN for this view only
-    return q**-0.5, (-0.5 * q**-1.5)[..., None, None] * grad
+    f, df = _inverse_sqrt(q)
+    return f, df[..., None, None] * grad
 
 
 def select_triangles(
@@ -172,6 +246,33 @@ def select_triangles(
 
 
 @functools.lru_cache(maxsize=16)
+def _term_points(triangles: tuple[tuple[int, int, int], ...], n: int) -> np.ndarray:
+    """The point of each chain-rule term of ``value_and_interaction``, in its order.
+
+    Triangle vertices (vertex-major), segment ends (start points, then ends), centroid
+    (x of every point, then y).
+    """
+    ends = _segments(n).T.ravel()
+    idx = np.concatenate([np.asarray(triangles).T.ravel(), ends, np.tile(np.arange(n), 2)])
+    idx.flags.writeable = False
+    return idx
+
+
+@functools.lru_cache(maxsize=16)
+def _centroid_gradients(n: int) -> np.ndarray:
+    """(3, 2n, 1) d x_sg / d Xs_h = e_x (n terms), then d y_sg / d Xs_h = e_y."""
+    g = np.zeros((3, 2, n, 1))
+    g[0, 0] = g[1, 1] = 1.0
+    g = g.reshape(3, 2 * n, 1)
+    g.flags.writeable = False
+    return g
+
+
+_END_SIGN = np.array([-1.0, 1.0])
+"""Sign of d theta / d X at a segment's start and end point."""
+
+
+@functools.lru_cache(maxsize=16)
 def _segments(n: int) -> np.ndarray:
     """(M, 2) index pairs i < j of all segments between n points (cached: hot in studies)."""
     pairs = np.array(list(itertools.combinations(range(n), 2)))
@@ -209,6 +310,7 @@ class SphereFeatures:
     translation: TranslationFeature = "sdelta"
     name: str = "sdelta"
     _tri: np.ndarray = field(init=False, repr=False, compare=False)
+    _tri_key: tuple = field(init=False, repr=False, compare=False)  # hashable, for caches
 
     def __post_init__(self) -> None:
         choice("translation", self.translation, TRANSLATION_FEATURES)
@@ -221,23 +323,36 @@ class SphereFeatures:
         if repeated.any():  # a triangle of two points has no area: its feature is infinite
             raise ValueError(f"triangle {tuple(tri[repeated][0].tolist())} repeats a point")
         object.__setattr__(self, "_tri", tri)
+        object.__setattr__(self, "_tri_key", tuple(map(tuple, tri.tolist())))
 
-    @property
+    @functools.cached_property
     def n_points(self) -> int:
         """Number of points the feature set expects (largest index + 1)."""
-        return int(self._tri.max()) + 1
+        return int(self._tri.max()) + 1  # cached: every lift checks it
 
-    def _lift(self, uv: Pixels) -> Rays:
+    def _lift(self, uv: Pixels) -> tuple[FloatArray, Rays]:
+        """Normalized coordinates and rays of the pixels (``camera.lift``, normalizing once)."""
         uv = float_array("uv", uv, (-1, 2))
         if uv.shape[-2] < self.n_points:
             raise ValueError(f"uv has {uv.shape[-2]} points, the triangles need {self.n_points}")
-        s, valid = self.camera.lift(uv)
-        if not np.all(valid):
+        m = self.camera.normalize(uv)
+        s, valid = self.camera._lift_normalized(m)
+        if not valid.all():
             raise ValueError("uv contains pixels that are not rays of the camera model")
-        return s
+        return m, s
 
     def _translation(self, s: Rays) -> tuple[FloatArray, FloatArray]:
         return _translation_invariants(s, self._tri, self.translation)
+
+    def _translation3(self, s: Rays, sc: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Invariants (T, B) and gradients (3, 3, T, B) (coordinate, vertex), coordinate-major."""
+        if self.translation == "sdelta":
+            q, grad = _area3(sc[:, self._tri.T])
+        else:
+            i1, g = invariant_i1(s.reshape(-1, *s.shape[-2:]), self._tri)
+            q, grad = i1.T, g.transpose(3, 2, 1, 0)
+        f, df = _inverse_sqrt(q)
+        return f, df * grad
 
     @staticmethod
     def _orientation(s: Rays, seg: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -245,35 +360,23 @@ class SphereFeatures:
 
         Returns the gradients as (..., M, 2, 3): with respect to both end points.
         """
-        z = np.where(s[..., 2:3] > 0, s[..., 2:3], np.nan)  # behind the perspective plane
-        m = s[..., :2] / z
-        z_all = z[..., 0]
-        d = m[..., seg[:, 1], :] - m[..., seg[:, 0], :]
-        theta = np.arctan2(d[..., 1], d[..., 0])
-        d2 = np.sum(d * d, axis=-1)
-        d2 = np.where(d2 > 0, d2, np.nan)  # coincident points: no orientation
-        # d theta = (dx d(dy) - dy d(dx)) / d^2 ; dm/ds = [[1/z, 0, -x/z], [0, 1/z, -y/z]]
-        w = np.stack([-d[..., 1], d[..., 0]], axis=-1) / d2[..., None]  # (..., M, 2)
+        sc, batch = _coordinate_major(s)
+        theta, grad = _orientation3(sc, seg)
+        M = len(seg)
+        return theta.T.reshape(batch + (M,)), grad.transpose(3, 2, 1, 0).reshape(batch + (M, 2, 3))
 
-        def dm_ds(k):
-            z = z_all[..., seg[:, k]]
-            mk = m[..., seg[:, k], :]
-            J = np.zeros(mk.shape[:-1] + (2, 3))
-            J[..., 0, 0] = J[..., 1, 1] = 1.0 / z
-            J[..., :, 2] = -mk / z[..., None]
-            return J
-
-        g_end = np.einsum("...a,...ab->...b", w, dm_ds(1))
-        g_start = -np.einsum("...a,...ab->...b", w, dm_ds(0))
-        return theta, np.stack([g_start, g_end], axis=-2)
+    def _value3(self, s: Rays) -> tuple:
+        """Coordinate-major rays, features (T + 2 + M, B), and the gradients of f and theta."""
+        sc, batch = _coordinate_major(s)
+        f, g_tr = self._translation3(s, sc)
+        theta, g_th = _orientation3(sc, _segments(s.shape[-2]))
+        centroid = sc[:2].sum(axis=1) / s.shape[-2]  # np.mean's sum and division
+        value = np.concatenate([f, centroid, theta]).T.reshape(batch + (-1,))
+        return sc, batch, value, g_tr, g_th
 
     def value(self, uv: Pixels) -> FloatArray:
         """Raw features (..., T + 2 + M): translation invariants, centroid, segment angles."""
-        s = self._lift(uv)
-        f, _ = self._translation(s)
-        theta, _ = self._orientation(s, _segments(s.shape[-2]))
-        centroid = s[..., :2].mean(axis=-2)
-        return np.concatenate([f, centroid, theta], axis=-1)
+        return self._value3(self._lift(uv)[1])[2]
 
     def error(self, s: FloatArray, s_star: FloatArray) -> FloatArray:
         """(..., T + 3) error: invariants and centroid differences, mean wrapped angle error."""
@@ -283,22 +386,34 @@ class SphereFeatures:
 
     def interaction(self, uv: Pixels, depth: FloatArray) -> FloatArray:
         """(..., T + 3, 6) interaction matrix, with depths in the camera's convention."""
-        uv = float_array("uv", uv, (-1, 2))
+        return self.value_and_interaction(uv, depth)[1]
+
+    def value_and_interaction(self, uv: Pixels, depth: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``value(uv)`` and ``interaction(uv, depth)`` from one lift of the pixels.
+
+        Each row is sum_h df/dXs_h L_Xs_h (eq. 9) over the points h the feature depends
+        on, every (feature, point) term made at once by ``_chain_rows``.
+        """
         depth = float_array("depth", depth, (-1,))
         if np.any(depth <= 0):
             raise ValueError("depth estimates must be > 0")
-        s = self._lift(uv)
-        r = np.linalg.norm(self.camera.ray_to_point(self.camera.normalize(uv), depth), axis=-1)
-        Ls = sphere_point_interaction(s, r)  # (..., N, 3, 6)
+        m, s = self._lift(uv)
         N = s.shape[-2]
-
-        _, g_tr = self._translation(s)  # (..., T, 3, 3)
-        L_tr = np.einsum("...tkc,...tkcj->...tj", g_tr, Ls[..., self._tri, :, :])
-        L_centroid = Ls[..., :, :2, :].mean(axis=-3)  # (..., 2, 6)
-        seg = _segments(N)
-        _, g_th = self._orientation(s, seg)  # (..., M, 2, 3)
-        L_th = np.einsum("...mkc,...mkcj->...mj", g_th, Ls[..., seg, :, :]).mean(axis=-2)
-        return np.concatenate([L_tr, L_centroid, L_th[..., None, :]], axis=-2)
+        r = np.linalg.norm(self.camera.ray_to_point(m, depth), axis=-1).reshape(-1, N).T
+        sc, batch, value, g_tr, g_th = self._value3(s)
+        T, M, B = len(self._tri), len(_segments(N)), sc.shape[-1]
+        K_tr, K_th = 3 * T, 2 * M  # chain-rule terms: 3 per triangle, 2 per segment
+        g = np.empty((3, K_tr + K_th + 2 * N, B))
+        g[:, :K_tr] = g_tr.reshape(3, K_tr, B)
+        g[:, K_tr : K_tr + K_th] = g_th.reshape(3, K_th, B)
+        g[:, K_tr + K_th :] = _centroid_gradients(N)
+        idx = _term_points(self._tri_key, N)
+        rows = _chain_rows3(g, sc[:, idx], r[idx])  # (6, K, B)
+        L = np.empty((B, T + 3, 6))
+        L[:, :T] = rows[:, :K_tr].reshape(6, 3, T, B).sum(axis=1).T
+        L[:, T : T + 2] = (rows[:, K_tr + K_th :].reshape(6, 2, N, B).sum(axis=2) / N).T
+        L[:, T + 2] = rows[:, K_tr : K_tr + K_th].sum(axis=1).T / M
+        return value, L.reshape(batch + (T + 3, 6))
 
 
 def make_sphere_features(
