@@ -170,6 +170,12 @@ class BatchedServoEnv(gym.vector.VectorEnv):
             )
         choice("control", args["control"], ("velocity", "kinematic"))
         self.sensor, self.task = ServoEnv.parts(**kwargs)
+        if self.task.errors.true_system.varies:
+            raise ValueError(
+                "the batched env has one true system; got true_system="
+                f"{self.task.errors.true_system.to_dict()} (PyBullet sub-envs: "
+                f"gym.make_vec(..., vectorization_mode={_SYNC!r}))"
+            )
         self.horizon = self.task.horizon
         self.camera0 = self.sensor.camera()
         self.lens = self.camera0.zoom

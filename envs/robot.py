@@ -19,7 +19,7 @@ import pybullet as p
 from vsgym._checks import choice, float_array
 from vsgym._types import Pose, Twist
 from vsgym.envs.world import World
-from vsgym.geometry import invert, make_pose, rotation_from_matrix
+from vsgym.geometry import adjoint, invert, make_pose, rotation_from_matrix
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
@@ -77,9 +77,24 @@ class Robot:
         self._mount_point = self.hand_eye[:3, 3].tolist()
         self._cam_to_link = invert(self.hand_eye)
         self._dls_damping = self.damping**2 * np.eye(6)
+        self._twist_map: np.ndarray | None = None  # a mounting error's (set_mount)
         self._motors_idle = False  # whether the motors hold zero velocity already
         self._limit_bounds: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # by margin
         self.q = self.joint_positions()  # joint angles, kept current by every motion
+
+    def set_mount(self, hand_eye: Pose, *, nominal: Pose | None = None) -> None:
+        """Put the camera at ``hand_eye`` (T_link_cam) on the last link, e.g. per episode.
+
+        ``nominal``: the mount the arm's controller believes in (default ``hand_eye``).
+        Twists are given in the nominal camera frame and realised as that frame's
+        motion, so the true camera moves by Ad(hand_eye^-1 nominal) of the commanded
+        twist: a hand-eye calibration error. Poses and IK are the true camera's.
+        """
+        self.hand_eye = float_array("hand_eye", hand_eye, (4, 4)).copy()
+        self._mount_point = self.hand_eye[:3, 3].tolist()
+        self._cam_to_link = invert(self.hand_eye)
+        D = self._cam_to_link @ (self.hand_eye if nominal is None else nominal)
+        self._twist_map = None if np.array_equal(D, np.eye(4)) else adjoint(D)
 
     @property
     def dt(self) -> float:
@@ -160,6 +175,8 @@ class Robot:
         ``T_wc``: the current camera pose, if the caller has it (saves a query).
         """
         twist = np.asarray(twist, dtype=float)
+        if self._twist_map is not None:  # commanded in the nominal camera frame
+            twist = self._twist_map @ twist
         q = self.q
         R = (self.camera_pose() if T_wc is None else T_wc)[:3, :3]
         V_world = np.concatenate((R @ twist[:3], R @ twist[3:]))

@@ -32,6 +32,7 @@ from vsgym._types import Pose
 from vsgym.cameras import Camera, PinholeCamera
 from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import FeatureObservation
+from vsgym.envs.plant import TrueSystemVariation
 from vsgym.envs.robot import Robot
 from vsgym.envs.sensor import EyeInHandCamera, Measurement, SensorConfig
 from vsgym.envs.task import (
@@ -96,7 +97,13 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         target_scale=a["target_scale"],
         disc_radius=a["disc_radius"],
         difficulty=a["difficulty"],
-        errors=ErrorModel(a["focal_error"], a["pp_error"], a["xi_error"], a["depth_error"]),
+        errors=ErrorModel(
+            a["focal_error"],
+            a["pp_error"],
+            a["xi_error"],
+            a["depth_error"],
+            true_system=a["true_system"],
+        ),
         success_translation=a["success_translation"],
         success_rotation=a["success_rotation"],
         failure_penalty=a["failure_penalty"],
@@ -219,6 +226,11 @@ class ServoEnv(gym.Env, EzPickle):
         pixel_noise: std of the noise on the features, px.
         focal_error, pp_error, xi_error, depth_error: half-ranges of the per-episode
             calibration errors (relative, px, absolute, relative).
+        true_system: per-episode variation of the *true* camera, target and mount
+            (``vsgym.errors.TrueSystemRanges`` or a dict of its fields: focal, pp,
+            target_points, target_scale, mount_translation, mount_rotation; see
+            ``vsgym.envs.plant``); the nominal model stays the documented one. None
+            (default): the same true system every episode.
         control: "velocity" (motors + physics) or "kinematic".
         max_speed, max_rotation_speed: twist of a unit action.
         success_translation, success_rotation: success tolerances (m, deg).
@@ -271,6 +283,7 @@ class ServoEnv(gym.Env, EzPickle):
         pp_error: float = 0.0,
         xi_error: float = 0.0,
         depth_error: float = 0.0,
+        true_system: Any = None,
         control: Literal["velocity", "kinematic"] = "velocity",
         max_speed: float = 0.1,
         max_rotation_speed: float = 0.5,
@@ -355,6 +368,10 @@ class ServoEnv(gym.Env, EzPickle):
         self.robot = Robot(self.world, control=control, hand_eye=sensor.mount)
         task.place(self.world)
         self.sensor = EyeInHandCamera(sensor, self.world, hide=(self.robot.body,))
+        renders = render_mode is not None or self.observation.needs_image
+        self.plant = TrueSystemVariation(
+            task.errors.true_system, self, renders=renders or sensor.features == "detected"
+        )
         self.q_goal, err = self.robot.inverse_kinematics(task.goal_pose())
         if err > 1e-5:
             raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
@@ -471,14 +488,13 @@ class ServoEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         rng, task, sensor = self.np_random, self.task, self.sensor
         task.reset(self.world)
+        true_system = self.plant.draw(rng, self)  # None: the nominal system, no draw
         sensor.reset()
         self.robot.reset_joints(self.q_goal)
-        if self._uv_goal is None:
+        if self._uv_goal is None or true_system is not None:
             self._uv_goal = self._reference_image()
         self.uv_star = self._uv_goal
-        self.nominal_model = task.draw_model(
-            rng, sensor.camera0, self.uv_star, self.max_twist, self.robot.dt, fixed
-        )
+        self.nominal_model = self.plant.nominal_model(task, rng, self, fixed)
         q = task.sample_start(rng, sensor, self.robot, self.q_goal)
         self.robot.reset_joints(q)
         self._T_wc = self.robot.camera_pose()
@@ -494,7 +510,10 @@ class ServoEnv(gym.Env, EzPickle):
         fe = feature_error(m.uv, m.visible, self.uv_star, sensor.camera)
         self._feature_error = fe
         outcome = Outcome({}, None, False, False, errors, fe, task.start_info(state))
-        return self.observation(m, self), self._info(m, outcome)
+        info = self._info(m, outcome)
+        if true_system is not None:
+            info["true_system"] = true_system.to_dict()
+        return self.observation(m, self), info
 
     def step(self, action):
         """Apply the action for one control period: the only step loop of the servo envs."""

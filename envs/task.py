@@ -33,7 +33,7 @@ from vsgym._types import Pose
 from vsgym.cameras import Camera, ZoomLens
 from vsgym.envs.sensor import EyeInHandCamera, Measurement
 from vsgym.envs.world import World
-from vsgym.errors import ERROR_NAMES, ErrorRanges, ModelError
+from vsgym.errors import ERROR_NAMES, ErrorRanges, ModelError, TrueSystemRanges
 from vsgym.geometry import invert, make_pose, pose_error, pose_from_rotvec, transform_points
 from vsgym.targets import TARGET_NAMES, Target, get_target
 
@@ -111,17 +111,30 @@ class ErrorModel:
     ``depth`` Z_hat_i = Z_i (1 + e_i) per point. Each error is drawn uniformly in +-range
     per episode by ``ErrorRanges.sample``, in the order of ``ERROR_NAMES``.
 
+    It also holds the ranges of the *true* system's variation (``true_system``, drawn by
+    ``vsgym.envs.plant.TrueSystemVariation`` before the nominal model): the nominal model
+    is then drawn on the documented nominal camera, not on the episode's true one.
+
     Args:
         focal, pp, xi, depth: half-ranges (relative, px, absolute, relative).
+        true_system: ``vsgym.errors.TrueSystemRanges``, a dict of its fields, or None
+            (no variation).
 
     Raises:
         ValueError: a negative range, or a relative range >= 1.
     """
 
     def __init__(
-        self, focal: float = 0.0, pp: float = 0.0, xi: float = 0.0, depth: float = 0.0
+        self,
+        focal: float = 0.0,
+        pp: float = 0.0,
+        xi: float = 0.0,
+        depth: float = 0.0,
+        *,
+        true_system: Any = None,
     ) -> None:
         self.ranges = ErrorRanges(focal=focal, pp=pp, xi=xi, depth=depth)
+        self.true_system = TrueSystemRanges.coerce(true_system)
 
     def check_fixed(self, errors: Any, n_points: int, camera: Camera) -> ModelError:
         """Check signed errors that replace an episode's draws (``options["errors"]``).

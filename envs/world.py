@@ -114,16 +114,20 @@ class World:
         self.bodies[name] = p.loadURDF(path, pos, quat, physicsClientId=self.client_id, **kwargs)
         return self.bodies[name]
 
-    def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
+    def set_target(
+        self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool, bodies: bool = True
+    ) -> None:
         """Build (once per target) the target's discs and board, and place them at T_wt.
 
         Each point is a thin disc of colour ``PALETTE_RGBA[i]`` (``vsgym.envs.detect``)
         facing the target frame's -z axis (towards a camera at the desired pose); a
         coplanar target sits on a white board, a non-coplanar one has each disc on a grey
-        post reaching the board plane.
+        post reaching the board plane. ``bodies=False`` keeps the bodies built (once
+        some are) and changes only ``target``, the points that features project: for an
+        env that renders nothing (a rebuild costs ~6 ms and ~120 kB PyBullet never frees).
         """
         key = (target.name, target.points.tobytes(), disc_radius, board)
-        if key != self._target_key:
+        if key != self._target_key and (bodies or self._target_key is None):
             self._remove_target()
             self._build_target(target, disc_radius, board)
             self._target_key = key
