@@ -126,3 +126,42 @@ rendering): the training env of the shipped zoom agent ``envs/models/zoom_agent.
 
 MODEL_ENV_IDS: tuple[str, ...] = (RESIDUAL_ERROR_GAIN_ID, RESIDUAL_NO_BASE_ID, ZOOM_CONTROL_FAST_ID)
 """The variants registered for shipped models (``vsgym train`` and ``evaluate`` take them)."""
+
+# -- residual envs without a cancellation trick (issue 13) ---------------------------------
+# Non-planar targets, per-point depth errors whose depth-weighted sum is not near zero
+# ("unbalanced"), and a true system drawn per episode, so that no fixed correction can
+# memorise the plant. The nominal model stays the documented one.
+TRUE_SYSTEM_RANGES: dict[str, float] = {
+    "focal": 0.1,
+    "pp": 4.0,
+    "target_points": 0.1,
+    "target_scale": 0.1,
+    "mount_translation": 0.005,
+    "mount_rotation": 2.0,
+}
+"""The true-system half-ranges of the varying-plant ids (``vsgym.errors.TrueSystemRanges``):
+focal +-10 %, principal point +-4 px (128 px image), each target point +-10 % of the
+target's radius per coordinate, target scale +-10 %, camera mount +-5 mm and +-2 deg per
+axis."""
+RESIDUAL_TAHRI6_ID = _register_variant(
+    "vsgym/ResidualServoTahri6-v0",
+    RESIDUAL_ENV_ID,
+    target="tahri6",
+    depth_distribution="unbalanced",
+    true_system=dict(TRUE_SYSTEM_RANGES),
+)
+"""The residual env on the six non-coplanar points of Tahri et al. (2010, eq. 41), with
+unbalanced depth errors and the varying true system ``TRUE_SYSTEM_RANGES``."""
+RESIDUAL_MALIS7_ID = _register_variant(
+    "vsgym/ResidualServoMalis7-v0",
+    RESIDUAL_ENV_ID,
+    target="malis7",
+    depth_distribution="unbalanced",
+    true_system=dict(TRUE_SYSTEM_RANGES),
+)
+"""The residual env on Malis' (2003) seven non-coplanar points, with unbalanced depth
+errors and the varying true system ``TRUE_SYSTEM_RANGES``."""
+TRUE_SYSTEM_ENV_IDS: tuple[str, ...] = (RESIDUAL_TAHRI6_ID, RESIDUAL_MALIS7_ID)
+"""The residual ids with a varying true system (``vsgym study robustness-learned`` takes
+them)."""
+ENV_IDS += TRUE_SYSTEM_ENV_IDS

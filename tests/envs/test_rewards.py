@@ -11,10 +11,13 @@ import numpy as np
 import pytest
 
 import vsgym.envs  # noqa: F401
-from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, ZOOM_CONTROL_ID
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, TRUE_SYSTEM_ENV_IDS, ZOOM_CONTROL_ID
 from vsgym.envs.task import failure_cost, progress_potential, servo_reward
 
-QUIT_KWARGS = {RESIDUAL_ENV_ID: {"base": "none", "residual_scale": 1.0}}
+QUIT_KWARGS = {
+    env_id: {"base": "none", "residual_scale": 1.0}
+    for env_id in (RESIDUAL_ENV_ID, *TRUE_SYSTEM_ENV_IDS)
+}
 
 
 def _episode(env, seed, action):
