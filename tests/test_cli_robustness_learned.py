@@ -209,3 +209,21 @@ def test_the_default_analytic_policy_is_the_residual_models_base():
     assert doc["controller"] == "points/current/constant"
     assert doc["policies"][0]["env_kwargs"]["base_depth"] == "constant"
     assert np.array(doc["analytic_regions"]["eig_stable"]).all()  # its own Q on the square
+
+
+def test_a_varying_plant_id_maps_with_its_training_box(tmp_path, capsys):
+    """The non-planar ids run as the residual env with their arguments; the maps carry the
+    training box (also under a larger evaluation box, error_scale) and draw it."""
+    js = tmp_path / "m.json"
+    argv = ["study", "robustness-learned", "--grid", "2", "--episodes-per-cell", "1",
+            "--env", "vsgym/ResidualServoMalis7-v0", "--policies", "analytic",
+            "--x", "focal:-0.9:0.9", "--y", "depthdist:-0.6:0.6",
+            "--env-kwargs", "max_episode_steps=30", "error_scale=1.5",
+            "--json", str(js), "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    assert "on vsgym/ResidualServoMalis7-v0" in capsys.readouterr().out
+    data = json.loads(js.read_text())
+    assert data["env"] == "vsgym/ResidualServoMalis7-v0"
+    assert data["training_box"] == {"x": [-0.6, 0.6], "y": [-0.4, 0.4]}
+    assert len(data["depth_direction"]) == 7
+    assert (tmp_path / "robustness-learned.png").read_bytes()[:4] == b"\x89PNG"

@@ -141,6 +141,24 @@ def _id_kwargs(env_id: str | None, path: Path) -> dict[str, Any]:
     A model trained on a variant id (``vsgym.envs.MODEL_ENV_IDS``) runs in the comparison
     on ``vsgym/ResidualServo-v0`` with those arguments: the same env.
     """
+    from vsgym.envs import RESIDUAL_ENV_ID
+
+    kwargs = residual_id_kwargs(env_id)
+    if kwargs is None:
+        raise ValueError(
+            f"the model {str(path)!r} was trained on {env_id!r}, not on {RESIDUAL_ENV_ID} "
+            "or a variant of it: the comparison runs residual-env policies only"
+        )
+    return kwargs
+
+
+def residual_id_kwargs(env_id: str | None) -> dict[str, Any] | None:
+    """What a residual variant id registers on top of ``vsgym/ResidualServo-v0``.
+
+    {} for that id itself (or None), None for an id that is not a residual env (an
+    unknown id included): e.g. ``vsgym/ResidualServoTahri6-v0`` is the residual env with
+    its target, depth draws and varying true system.
+    """
     from gymnasium.envs.registration import registry
 
     from vsgym.envs import RESIDUAL_ENV_ID
@@ -149,12 +167,27 @@ def _id_kwargs(env_id: str | None, path: Path) -> dict[str, Any]:
         return {}
     spec, base = registry.get(env_id), registry[RESIDUAL_ENV_ID]
     if spec is None or spec.entry_point != base.entry_point:
-        raise ValueError(
-            f"the model {str(path)!r} was trained on {env_id!r}, not on {RESIDUAL_ENV_ID} "
-            "or a variant of it: the comparison runs residual-env policies only"
-        )
+        return None
     missing = object()
     return {k: v for k, v in spec.kwargs.items() if base.kwargs.get(k, missing) != v}
+
+
+def training_box(axes: Sequence[Any], env_kwargs: dict[str, Any]) -> dict[str, Any] | None:
+    """The box of errors the residual env of ``env_kwargs`` draws, on two study axes.
+
+    ``{"x": [-r_x, r_x], "y": [-r_y, r_y]}`` with r the half-ranges of the env's nominal
+    errors (``ErrorRanges.half_range``; ``error_scale`` left out: training's own box),
+    or None where an axis is not one the env draws (k1).
+    """
+    from vsgym.envs.residual_env import ResidualServoEnv
+
+    kwargs = {k: v for k, v in env_kwargs.items() if k != "error_scale"}
+    ranges, _ = ResidualServoEnv.error_box(**kwargs)
+    try:
+        half = [ranges.half_range(axis.name) for axis in axes]
+    except ValueError:
+        return None
+    return {"x": [-half[0], half[0]], "y": [-half[1], half[1]]}
 
 
 def load_policy_spec(kind: str, model: str | Path | None = None) -> PolicySpec:
@@ -510,7 +543,8 @@ def learned_robustness_map(
     """Success maps of the policies over two error axes, with the analytic regions.
 
     Args:
-        env_id: ``vsgym/ResidualServo-v0``.
+        env_id: ``vsgym/ResidualServo-v0`` or a variant id of it (its registered
+            arguments join ``env_kwargs``), e.g. ``vsgym/ResidualServoMalis7-v0``.
         specs: the policies (``load_policy_spec``).
         x: ``ErrorAxis`` of the columns (``vsgym.controllers.robustness``).
         y: ``ErrorAxis`` of the rows.
@@ -531,8 +565,12 @@ def learned_robustness_map(
         select_seed: the first of their seeds (all below ``EVAL_SEED``).
 
     Returns:
-        The study's JSON document (grids as nested lists, row = y value). With
-        ``variants``, ``success`` and ``table`` also hold "best-analytic" and
+        The study's JSON document (grids as nested lists, row = y value);
+        ``training_box``, the errors the learned policies were trained on (of the
+        first learned policy's env, else of ``env_kwargs`` without ``error_scale``;
+        ``training_box``), drawn on the maps: cells outside it are out of
+        distribution. With ``variants``, ``success`` and ``table`` also hold
+        "best-analytic" and
         "envelope", and ``variants`` every variant's map, the training ranking, which
         variant wins each cell of the envelope and each local class' eig(Q) regions.
     """
@@ -540,10 +578,13 @@ def learned_robustness_map(
     from vsgym.controllers.variants import Variant, parse_variant, select_variants
     from vsgym.envs import RESIDUAL_ENV_ID
 
-    if env_id != RESIDUAL_ENV_ID:
+    study_id, id_kwargs = env_id, residual_id_kwargs(env_id)
+    if id_kwargs is None:
         raise ValueError(
-            f"env must be {RESIDUAL_ENV_ID!r} (the learned policies act there); got {env_id!r}"
+            f"env must be {RESIDUAL_ENV_ID!r} or a variant id of it (the learned policies "
+            f"act there); got {env_id!r}"
         )
+    env_id = RESIDUAL_ENV_ID  # the variant's arguments join the study's
     if not isinstance(x, ErrorAxis) or not isinstance(y, ErrorAxis):
         raise TypeError("x and y must be ErrorAxis (see parse_axis)")
     if x.name == y.name:
@@ -553,7 +594,7 @@ def learned_robustness_map(
     grid = positive_int("grid", grid)
     if grid < 2:
         raise ValueError(f"grid must be >= 2, got {grid}")
-    extra = dict(env_kwargs or {})
+    extra = {**id_kwargs, **dict(env_kwargs or {})}
     if controller is None:  # the residual model's base, with its L_hat and depths
         kw = next((s.env_kwargs for s in specs if s.kind == "residual"), {})
         controller = Variant(
@@ -589,6 +630,11 @@ def learned_robustness_map(
     if variants:
         select_episodes = positive_int("select_episodes", select_episodes)
     var_specs = [variant_spec(v, {**common, **extra}) for v in variants]
+    # training conditions: the box the learned policies were trained on, never enlarged
+    trained = common if learned else extra
+    trained = {k: v for k, v in trained.items() if k != "error_scale"}
+    box = training_box((x, y), trained)
+    var_train = [variant_spec(v, {**common, **trained}) for v in variants]
     rmap = robustness_map(base, camera, target, x, y, grid=grid, empirical=False)
     # one map per local class: eig(Q) cannot tell apart the variants within one (see
     # vsgym.controllers.variants); every map on the study's cells (its depth direction)
@@ -608,7 +654,7 @@ def learned_robustness_map(
         rmap.x_values, rmap.y_values, rmap.direction, episodes, seed,
     )  # fmt: skip
     if variants:
-        tasks += training_tasks(var_specs, env_id, select_episodes, seed=select_seed)
+        tasks += training_tasks(var_train, env_id, select_episodes, seed=select_seed)
     results = runner(run_cell, tasks)
     labels = [s.label for s in specs + var_specs]
     success = {k: np.zeros((grid, grid)) for k in labels}
@@ -663,7 +709,7 @@ def learned_robustness_map(
     table = region_table(success, rmap.eig_stable, dx * dy, references=references)
     doc = {
         "study": "robustness-learned",
-        "env": env_id,
+        "env": study_id,
         "controller": base.name,
         "policies": [
             {
@@ -681,6 +727,7 @@ def learned_robustness_map(
         "seed": seed,
         "depth_direction": rmap.direction,
         "cell_area": dx * dy,
+        "training_box": box,
         "analytic_regions": {
             "eig_stable": rmap.eig_stable,
             "bauer_fike_certified": rmap.certified,

@@ -136,9 +136,10 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
 
     Colour: success rate of the cell; white contour: success >= 90 %; black contour:
     eig(Q) stability boundary of the analytic controller; hatched: Bauer-Fike
-    certified. Below the panels, the table of the success >= 90 % regions. The
-    "best-analytic" panel shows the best variant's own regions; the "envelope" panel
-    (each cell its own variant) none.
+    certified; red dotted rectangle: the training box (``summary["training_box"]``,
+    where present): cells outside it are out of distribution. Below the panels, the
+    table of the success >= 90 % regions. The "best-analytic" panel shows the best
+    variant's own regions; the "envelope" panel (each cell its own variant) none.
     """
     plt = _pyplot()
     x = np.asarray(summary["x"]["values"], dtype=float)
@@ -165,6 +166,7 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
     dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2
     extent = (x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy)
     image = None
+    box = summary.get("training_box")  # older documents have none
     for ax, kind in zip(axes[0], kinds):
         margin, certified = own.get(kind, study)
         rate = np.asarray(summary["success"][kind], dtype=float)
@@ -178,6 +180,10 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
         if good.any() and not good.all():
             ax.contour(x, y, good.astype(float), levels=[0.5], colors="w", linewidths=1.2,
                        linestyles="--")  # fmt: skip
+        if box is not None:
+            (x0, x1), (y0, y1) = box["x"], box["y"]
+            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="r",
+                                       ls=":", lw=1.8))  # fmt: skip
         row = summary["table"]["policies"][kind]
         ax.set_title(f"{kind}: {row['cells']} cells >= 90 % ({row['cells_outside_eig_stable']} "
                      "outside eig(Q) stable)", fontsize=9)  # fmt: skip
@@ -188,6 +194,8 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
         plt.Rectangle((0, 0), 1, 1, fc="white", ec="k", hatch="//", label="Bauer-Fike certified"),
         plt.Line2D([], [], color="w", ls="--", label="success >= 90 %"),
     ]
+    if box is not None:
+        handles.append(plt.Line2D([], [], color="r", ls=":", lw=1.8, label="training box"))
     axes[0][0].legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.8)
     n = summary["episodes_per_cell"]
     fig.suptitle(

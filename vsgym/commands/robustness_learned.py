@@ -20,12 +20,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="For each cell of two parameter-error axes (the axes of `vsgym study "
         "robustness`: focal, pp, depth (a uniform scale), depthdist (per-point errors "
         "along the worst direction), xi), run the same seeded episodes of "
-        "vsgym/ResidualServo-v0 with the cell's errors for each policy: 'analytic' (the "
+        "vsgym/ResidualServo-v0 (or a variant id) with the cell's errors for each policy: 'analytic' (the "
         "base controller, zero correction), 'residual' (base + learned correction), 'rl' "
         "(no base). Prints the table of the success >= 90 % regions; draws the success "
         "maps over the eig(Q)-stable and Bauer-Fike certified regions. Needs [envs,train].",
     )
-    p.add_argument("--env", default="vsgym/ResidualServo-v0", help="the residual env id")
+    p.add_argument(
+        "--env",
+        default="vsgym/ResidualServo-v0",
+        help="the residual env id or a variant id of it, e.g. vsgym/ResidualServoMalis7-v0 "
+        "(non-planar target, unbalanced depth errors, a true system drawn per episode); "
+        "the maps mark the learned policies' training box, so --env-kwargs error_scale=K "
+        "(a K times larger box for the errors the cells do not fix) evaluates out of "
+        "distribution",
+    )
     p.add_argument(
         "--policies", default="analytic,residual,rl", help="comma list of analytic,residual,rl"
     )
