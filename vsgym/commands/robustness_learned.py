@@ -20,10 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="For each cell of two parameter-error axes (the axes of `vsgym study "
         "robustness`: focal, pp, depth (a uniform scale), depthdist (per-point errors "
         "along the worst direction), xi), run the same seeded episodes of "
-        "vsgym/ResidualServo-v0 (or a variant id) with the cell's errors for each policy: 'analytic' (the "
-        "base controller, zero correction), 'residual' (base + learned correction), 'rl' "
-        "(no base). Prints the table of the success >= 90 % regions; draws the success "
-        "maps over the eig(Q)-stable and Bauer-Fike certified regions. Needs [envs,train].",
+        "vsgym/ResidualServo-v0 (or a variant id) with the cell's errors for each policy: "
+        "'analytic' (the base controller, zero correction), 'residual' (base + learned "
+        "correction), 'rl' (no base). Prints the table of the success >= 90 % regions; "
+        "draws the success maps over the eig(Q)-stable and Bauer-Fike certified regions. "
+        "Needs [envs,train].",
     )
     p.add_argument(
         "--env",
