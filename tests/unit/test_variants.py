@@ -210,3 +210,39 @@ def test_study_robustness_takes_a_variant(tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             main([*argv, *bad])
         assert exc.value.code == 2
+
+
+def test_every_variant_has_q_identity_at_zero_error_on_a_unified_camera():
+    """The fisheye's depths are ranges (norms): equal on the square, so even one constant
+    depth is exact there; per-point variants are exact on tahri6 too."""
+    from vsgym.cameras import UnifiedCamera
+
+    cam = UnifiedCamera(500, 320, 240, 640, 480, 1.71)
+    for target in (SQUARE, get_target("tahri6")):
+        uv, depth, _ = rb.goal_image(cam, target)
+        sets = {}  # Q = L_hat^+ L with L by finite differences, once per feature set
+        for v in variant_family(target.n_points):
+            if v.depth == "constant" and target is not SQUARE:
+                continue  # a depth-distribution error of its own (see the non-planar test)
+            if v.features not in sets:
+                feats = rb.feature_factory(v.features, target)(cam)
+                sets[v.features] = feats, rb.true_interaction(feats, cam, uv, depth)
+            feats, L = sets[v.features]
+            Q = np.linalg.pinv(feats.interaction(uv, v.goal_depths(depth))) @ L
+            np.testing.assert_allclose(Q, np.eye(6), atol=1e-6, err_msg=f"{target.name} {v}")
+
+
+def test_each_variants_map_is_exact_at_its_nominal_cell():
+    """The robustness module's own maps, one per local class: at zero error eig(Q) = 1,
+    ||Q - I|| = 0 and the Bauer-Fike test certifies the cell."""
+    x, y = rb.parse_axis("focal:0:0.4"), rb.parse_axis("depthdist:0:0.4")
+    seen = {}
+    for v in variant_family(4):
+        seen.setdefault(v.local_class, v)
+    assert len(seen) == 6  # (points, sdelta, it) x (per-point, constant)
+    for v in seen.values():
+        m = rb.robustness_map(v, CAM, SQUARE, x, y, grid=2, empirical=False)
+        iy, ix = m.nominal_index()
+        assert m.margin[iy, ix] == pytest.approx(1.0, abs=1e-6), v
+        assert m.q_distance[iy, ix] == pytest.approx(0.0, abs=1e-6), v
+        assert m.certified[iy, ix], v
