@@ -229,7 +229,8 @@ class ServoEnv(gym.Env, EzPickle):
         true_system: per-episode variation of the *true* camera, target and mount
             (``vsgym.errors.TrueSystemRanges`` or a dict of its fields: focal, pp,
             target_points, target_scale, mount_translation, mount_rotation; see
-            ``vsgym.envs.plant``); the nominal model stays the documented one. None
+            ``vsgym.envs.plant``); the nominal model stays the documented one, and
+            ``reset``'s ``info["true_system"]`` holds the episode's draw. None
             (default): the same true system every episode.
         control: "velocity" (motors + physics) or "kinematic".
         max_speed, max_rotation_speed: twist of a unit action.
@@ -256,10 +257,10 @@ class ServoEnv(gym.Env, EzPickle):
     (``gymnasium.utils.EzPickle``), with a PyBullet client of their own, before any
     ``reset``; an env dropped without ``close()`` disconnects its client when collected.
 
-    Version history: v0, first release (``failure_penalty``, "raster" features and the
-    moving target added later, defaults unchanged; the reward became progress shaping
-    with a horizon-bounded failure cost, and ``horizon`` replaced the registered time
-    limit).
+    Version history: v0, first release (``failure_penalty``, "raster" features, the
+    moving target and ``true_system`` added later, defaults unchanged; the reward became
+    progress shaping with a horizon-bounded failure cost, and ``horizon`` replaced the
+    registered time limit).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}

@@ -172,3 +172,24 @@ def test_bad_true_system_arguments_raise():
                 env.reset(seed=seed)
         finally:
             env.close()
+
+
+def test_rendered_targets_move_with_the_plant_and_feature_only_envs_keep_their_bodies():
+    ranges = {"target_points": 0.2, "target_scale": 0.1}
+    fast = gym.make("vsgym/PinholeServo-v0", feature_source="raster", true_system=ranges)
+    fast.reset(seed=0)
+    body = fast.unwrapped.world.bodies["target"]
+    first = fast.unwrapped.world.target.points.copy()
+    fast.reset(seed=1)
+    assert fast.unwrapped.world.bodies["target"] == body  # no rebuild (PyBullet leaks it)
+    assert not np.array_equal(fast.unwrapped.world.target.points, first)
+    fast.close()
+    # a detecting env rebuilds its discs: the detected reference is the true projection
+    seen = gym.make("vsgym/PinholeServo-v0", feature_source="detected", true_system=ranges)
+    servo = seen.unwrapped
+    for seed in (0, 1):
+        seen.reset(seed=seed)
+        T_ct = invert(servo.T_wc_goal) @ servo.T_wt
+        exact = servo.camera0.project(transform_points(T_ct, servo.world.target.points))[0]
+        assert np.abs(servo.uv_star - exact).max() < 0.5  # px, the detector's own bias
+    seen.close()
