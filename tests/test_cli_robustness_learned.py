@@ -45,6 +45,7 @@ def test_bad_arguments_exit_with_code_2(tmp_path):
         ["--env", "vsgym/PinholeServo-v0"],
         ["--residual-model", str(tmp_path / "none.zip")],
         ["--x", "depthdist:-0.1:0.1"],
+        ["--depth-imbalance", "1.5"],
     ):
         with pytest.raises(SystemExit) as exc:
             main(TINY + extra)
@@ -218,12 +219,12 @@ def test_a_varying_plant_id_maps_with_its_training_box(tmp_path, capsys):
     argv = ["study", "robustness-learned", "--grid", "2", "--episodes-per-cell", "1",
             "--env", "vsgym/ResidualServoMalis7-v0", "--policies", "analytic",
             "--x", "focal:-0.9:0.9", "--y", "depthdist:-0.6:0.6",
-            "--env-kwargs", "max_episode_steps=30", "error_scale=1.5",
+            "--env-kwargs", "max_episode_steps=30", "error_scale=1.5", "--depth-imbalance", "0.25",
             "--json", str(js), "--out", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     assert "on vsgym/ResidualServoMalis7-v0" in capsys.readouterr().out
     data = json.loads(js.read_text())
     assert data["env"] == "vsgym/ResidualServoMalis7-v0"
     assert data["training_box"] == {"x": [-0.6, 0.6], "y": [-0.4, 0.4]}
-    assert len(data["depth_direction"]) == 7
+    assert len(data["depth_direction"]) == 7 and data["depth_min_imbalance"] == 0.25
     assert (tmp_path / "robustness-learned.png").read_bytes()[:4] == b"\x89PNG"

@@ -539,6 +539,7 @@ def learned_robustness_map(
     variants: str | Sequence[Any] = (),
     select_episodes: int = 100,
     select_seed: int = 0,
+    min_imbalance: float = 0.0,
 ) -> dict[str, Any]:
     """Success maps of the policies over two error axes, with the analytic regions.
 
@@ -563,6 +564,9 @@ def learned_robustness_map(
             "best-analytic" and the "envelope"; none: neither is computed.
         select_episodes: training episodes per variant for the choice of the best.
         select_seed: the first of their seeds (all below ``EVAL_SEED``).
+        min_imbalance: the depthdist axis' direction: the worst one (0) or the worst
+            sign vertex whose depth-weighted sum is at least this fraction (0.25: the
+            residual env's "unbalanced" draws; ``robustness_map``).
 
     Returns:
         The study's JSON document (grids as nested lists, row = y value);
@@ -635,7 +639,9 @@ def learned_robustness_map(
     trained = {k: v for k, v in trained.items() if k != "error_scale"}
     box = training_box((x, y), trained)
     var_train = [variant_spec(v, {**common, **trained}) for v in variants]
-    rmap = robustness_map(base, camera, target, x, y, grid=grid, empirical=False)
+    rmap = robustness_map(
+        base, camera, target, x, y, grid=grid, empirical=False, min_imbalance=min_imbalance
+    )
     # one map per local class: eig(Q) cannot tell apart the variants within one (see
     # vsgym.controllers.variants); every map on the study's cells (its depth direction)
     class_maps = {base.local_class: rmap}
@@ -726,6 +732,7 @@ def learned_robustness_map(
         "episodes_per_cell": episodes,
         "seed": seed,
         "depth_direction": rmap.direction,
+        "depth_min_imbalance": min_imbalance,
         "cell_area": dx * dy,
         "training_box": box,
         "analytic_regions": {

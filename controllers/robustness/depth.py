@@ -28,15 +28,26 @@ def worst_depth_direction(
     eps: float,
     *,
     sign_only: bool = False,
+    min_imbalance: float = 0.0,
 ) -> tuple[float, FloatArray]:
     """The smallest stability margin of Q over relative depth errors |delta_i| <= eps.
 
     Every vertex of the box (2^N, or 4096 seeded ones for N > 12) is evaluated, then
     L-BFGS-B refines from the three best unless they are local minima on the box already,
     or (``sign_only``) a vertex is unstable already. Returns (margin, delta / eps).
+
+    ``min_imbalance`` > 0 keeps only the vertices s with |sum_i Z_i s_i| / sum_i Z_i >=
+    ``min_imbalance`` (Z the goal depths ``depth``), and no refinement: directions along
+    which the mean depth, a constant-depth controller's single Z, is off by at least that
+    fraction of eps (the worst vertex is often nearly balanced, and blind to it).
+
+    Raises:
+        ValueError: ``min_imbalance`` outside [0, 1], or no vertex that balanced.
     """
     depth = float_array("depth", depth, (-1,))
     n = len(depth)
+    if not 0.0 <= min_imbalance <= 1.0:
+        raise ValueError(f"min_imbalance must be in [0, 1], got {min_imbalance!r}")
     L = true_interaction(features, camera, uv, depth)  # the truth does not move
 
     def margins(delta: FloatArray) -> FloatArray:
@@ -48,9 +59,13 @@ def worst_depth_direction(
         signs = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
     else:
         signs = np.random.default_rng(0).choice((-1.0, 1.0), size=(4096, n))
+    if min_imbalance > 0:
+        signs = signs[np.abs(signs @ depth) >= min_imbalance * depth.sum() - 1e-12]
+        if not len(signs):
+            raise ValueError(f"no sign vertex has a depth imbalance >= {min_imbalance}")
     at_vertices = margins(eps * signs)
     best_m, best_d = float(at_vertices.min()), eps * signs[int(np.argmin(at_vertices))]
-    if sign_only and best_m <= 0:
+    if (sign_only and best_m <= 0) or min_imbalance > 0:
         return best_m, best_d / eps
 
     def fun(d: FloatArray) -> tuple[float, FloatArray]:
@@ -84,23 +99,25 @@ def critical_depth_error(
     *,
     upper: float = 0.99,
     tol: float = 1e-5,
+    min_imbalance: float = 0.0,
 ) -> tuple[float, FloatArray]:
     """Smallest eps such that some per-point relative depth errors |delta_i| <= eps make Q unstable.
 
-    Bisection on eps of ``worst_depth_direction`` (worst case over the directions).
-    Returns (eps, d) with d the worst direction (max |d_i| = 1); eps = inf when Q stays
-    stable up to ``upper``.
+    Bisection on eps of ``worst_depth_direction`` (worst case over the directions, or
+    over the vertices of at least ``min_imbalance``, see there). Returns (eps, d) with d
+    the worst direction (max |d_i| = 1); eps = inf when Q stays stable up to ``upper``.
     """
     depth = float_array("depth", depth, (-1,))
     if stability_margin(closed_loop_matrix(features, camera, uv, depth, depth)) <= 0:
         raise ValueError("Q is not stable even without depth error (rank-deficient features?)")
-    m_up, d_up = worst_depth_direction(features, camera, uv, depth, upper, sign_only=True)
+    kw = {"sign_only": True, "min_imbalance": min_imbalance}
+    m_up, d_up = worst_depth_direction(features, camera, uv, depth, upper, **kw)
     if m_up > 0:
         return float("inf"), d_up
     lo, hi, d_hi = 0.0, upper, d_up
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        m, d = worst_depth_direction(features, camera, uv, depth, mid, sign_only=True)
+        m, d = worst_depth_direction(features, camera, uv, depth, mid, **kw)
         if m > 0:
             lo = mid
         else:

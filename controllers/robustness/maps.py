@@ -259,6 +259,7 @@ def robustness_map(
     max_iter: int = 1000,
     start_displacement: Sequence[float] = (0.01, -0.01, 0.01, 0.02, -0.02, 0.01),
     direction: FloatArray | None = None,
+    min_imbalance: float = 0.0,
     progress: bool = False,
     rows_per_task: int = ROWS_PER_TASK,
     backend: str = "local",
@@ -288,6 +289,10 @@ def robustness_map(
         direction: the depth direction d of a depthdist axis (N,); default the worst
             one of the feature set with per-point depths at its critical error (pass
             one to put several controllers' maps on the same cells).
+        min_imbalance: with the default direction, the worst sign vertex whose
+            depth-weighted sum is at least this fraction (``critical_depth_error``): 0.25
+            is the rule of the residual env's "unbalanced" draws, which a constant depth
+            cannot average away.
         progress: show a progress bar of the tasks.
         rows_per_task: grid rows computed as one task; the cells are independent, the
             result does not depend on it (nor on the backend).
@@ -319,7 +324,9 @@ def robustness_map(
     if "depthdist" not in (x.name, y.name):
         direction = None
     elif direction is None:
-        _, direction = critical_depth_error(make(camera), camera, uv, depth)
+        _, direction = critical_depth_error(
+            make(camera), camera, uv, depth, min_imbalance=min_imbalance
+        )
     else:
         direction = float_array("direction", direction, (len(depth),))
 

@@ -246,3 +246,26 @@ def test_each_variants_map_is_exact_at_its_nominal_cell():
         assert m.margin[iy, ix] == pytest.approx(1.0, abs=1e-6), v
         assert m.q_distance[iy, ix] == pytest.approx(0.0, abs=1e-6), v
         assert m.certified[iy, ix], v
+
+
+def test_an_unbalanced_depth_direction_is_seen_by_the_constant_depth():
+    """The worst direction is balanced on the square (and nearly so on tahri6), so one
+    constant depth is blind to it; min_imbalance picks the worst vertex that is not."""
+    for target in (SQUARE, get_target("tahri6")):
+        uv, depth, _ = rb.goal_image(CAM, target)
+        feats = rb.feature_factory("points")(CAM)
+        e0, d0 = rb.critical_depth_error(feats, CAM, uv, depth)
+        e1, d1 = rb.critical_depth_error(feats, CAM, uv, depth, min_imbalance=0.25)
+        assert abs(depth @ d0) / depth.sum() < 0.02  # (nearly) zero-sum
+        assert abs(depth @ d1) / depth.sum() >= 0.25 and np.allclose(np.abs(d1), 1.0)
+        assert e1 >= e0  # the worst over fewer directions is no worse
+    x, y = rb.parse_axis("focal:-0.4:0.4"), rb.parse_axis("depthdist:-0.4:0.4")
+    const = Variant("points", "current", "constant")
+    blind = rb.robustness_map(const, CAM, SQUARE, x, y, grid=3, empirical=False)
+    seen = rb.robustness_map(const, CAM, SQUARE, x, y, grid=3, empirical=False,
+                             min_imbalance=0.25)  # fmt: skip
+    np.testing.assert_allclose(blind.margin, np.broadcast_to(blind.margin[1], (3, 3)))
+    assert np.abs(seen.margin - seen.margin[1]).max() > 0.05
+    with pytest.raises(ValueError, match=r"min_imbalance must be in \[0, 1\]"):
+        rb.worst_depth_direction(rb.feature_factory("points")(CAM), CAM, uv, depth, 0.1,
+                                 min_imbalance=1.5)  # fmt: skip

@@ -66,6 +66,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     best.add_argument("--select-seed", type=int, default=0, help="first training seed")
     p.add_argument("--x", default="focal:-0.6:0.6", help="x axis NAME:LOW:HIGH")
     p.add_argument("--y", default="depthdist:-0.4:0.4", help="y axis NAME:LOW:HIGH")
+    p.add_argument(
+        "--depth-imbalance",
+        type=float,
+        default=0.0,
+        help="the depthdist axis' direction d: 0 (default) the worst one for the base; X > 0 "
+        "the worst sign vertex with |sum Z*_i d_i| / sum Z*_i >= X (0.25: the rule of the "
+        "env's unbalanced draws; the worst vertex is often nearly balanced, so a constant "
+        "depth, their mean, is blind to it)",
+    )
     p.add_argument("--grid", type=int, default=9, help="cells per axis")
     p.add_argument("--episodes-per-cell", type=int, default=20)
     p.add_argument(
@@ -102,6 +111,8 @@ def _cmd(args: argparse.Namespace) -> int:
         raise ValueError(f"--episodes-per-cell must be > 0, got {args.episodes_per_cell}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if not 0.0 <= args.depth_imbalance <= 1.0:
+        raise ValueError(f"--depth-imbalance must be in [0, 1], got {args.depth_imbalance}")
     x, y = parse_axis(args.x), parse_axis(args.y)
     models = {"residual": args.residual_model, "rl": args.rl_model}
     specs = [load_policy_spec(k, models.get(k)) for k in kinds]
@@ -129,6 +140,7 @@ def _cmd(args: argparse.Namespace) -> int:
         variants=args.variants or (),
         select_episodes=args.select_episodes,
         select_seed=args.select_seed,
+        min_imbalance=args.depth_imbalance,
         runner=lambda fn, tasks: run_tasks(
             fn, tasks, desc="robustness-learned cells", **backend_options(args)
         ),

@@ -37,6 +37,8 @@ def shipped_rules() -> Path | None:
         return None
     path = Path(list(spec.submodule_search_locations)[0]) / "models" / TUNED_RULES
     return path if path.is_file() else None
+
+
 WIDE_BAND = {"size_band": (0.6, 0.7), "zoom_in_margin": 0.1, "gain": 3.0}
 """A ``BorderSizeZoom`` setting that keeps the target large (the shipped band is 0.3-0.5)."""
 """First held-out seed: training uses seeds below ``vsgym.training.train.EVAL_SEED``."""
