@@ -100,6 +100,9 @@ class ResidualServoEnv(ResidualAction, EzPickle):
     relative range must stay below 1). ``ResidualServoEnv.error_box(**kwargs)`` gives an
     argument set's ranges without opening PyBullet.
 
+    **Degenerate base**: where the base controller's twist is not finite (degenerate
+    features, e.g. sdelta with two points on one ray), the base action is zero.
+
     **Reward, start, episode end, info**: the servo env's (its ``failure_penalty`` for a
     lost point or a joint limit); ``info`` also holds
     ``base_action`` (the base action for the next step, the one in the observation) and,
@@ -245,6 +248,21 @@ class ResidualServoEnv(ResidualAction, EzPickle):
         """
         a = constructor_arguments(cls, args, kwargs)
         return _scaled_ranges(a["focal_error"], a["depth_error"], a["error_scale"], a)
+
+    def base_action(self, servo_obs: np.ndarray) -> np.ndarray:
+        """The base controller's action; zeros where its twist is not finite.
+
+        A degenerate base (e.g. sdelta with two points on one ray, far from the goal)
+        holds still instead of stopping the run: the episode goes on to its end (the
+        correction may move the camera out of the degeneracy) and counts as a failure
+        unless it succeeds.
+        """
+        try:
+            return super().base_action(servo_obs)
+        except ValueError as exc:
+            if "non-finite twist" not in str(exc):  # AnalyticPolicy's degenerate features
+                raise
+            return np.zeros(self.action_space.shape, dtype=np.float32)
 
     @property
     def servo(self) -> ServoEnv:

@@ -193,3 +193,17 @@ def test_rendered_targets_move_with_the_plant_and_feature_only_envs_keep_their_b
         exact = servo.camera0.project(transform_points(T_ct, servo.world.target.points))[0]
         assert np.abs(servo.uv_star - exact).max() < 0.5  # px, the detector's own bias
     seen.close()
+
+
+def test_a_degenerate_base_holds_still_instead_of_stopping_the_run():
+    """sdelta on malis7, seed 10039: at step 280 two points lie nearly on one ray and the
+    base twist is NaN; the residual env's base action is then zero, the episode ends."""
+    env = gym.make(MALIS7, base="sdelta")
+    env.reset(seed=10039)
+    for _ in range(300):
+        *_, term, trunc, info = env.step(np.zeros(6, np.float32))
+        assert np.isfinite(info["base_action"]).all()
+        if term or trunc:
+            break
+    assert env.unwrapped.steps == 300 and not info["is_success"]
+    env.close()
