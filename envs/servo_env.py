@@ -568,6 +568,7 @@ class ServoEnv(gym.Env, EzPickle):
         """The eye-in-hand camera's RGB image now (the last measured one if it exists)."""
         if self._last is not None and self._last.image is not None:
             return self._last.image
+        self.plant.sync_bodies(self.world)
         return self.sensor.render(self._T_wc)
 
     def view(self, camera: PinholeCamera, T_wc: Pose) -> np.ndarray:
@@ -576,6 +577,7 @@ class ServoEnv(gym.Env, EzPickle):
 
         if self._view_renderer is None:
             self._view_renderer = PinholeRenderer(self.world.client_id)
+        self.plant.sync_bodies(self.world)
         return self._view_renderer.render(T_wc, camera=camera).rgb
 
     # --- helpers ----------------------------------------------------------------------------

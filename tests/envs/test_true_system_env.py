@@ -207,3 +207,16 @@ def test_a_degenerate_base_holds_still_instead_of_stopping_the_run():
             break
     assert env.unwrapped.steps == 300 and not info["is_success"]
     env.close()
+
+
+def test_an_image_of_a_feature_only_env_shows_the_true_target():
+    from vsgym.envs.detect import detect_blobs
+
+    env = gym.make("vsgym/PinholeServo-v0", true_system={"target_points": 0.2})
+    servo = env.unwrapped
+    env.reset(seed=2)
+    # at the goal every disc is well inside the true image (its reference is)
+    image = servo.view(servo.camera0, servo.T_wc_goal)  # the bodies rebuilt for it
+    found = detect_blobs(image, servo.sensor.palette)
+    assert found.found.all() and np.abs(found.uv - servo.uv_star).max() < 0.5
+    env.close()
