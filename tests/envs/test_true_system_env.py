@@ -220,3 +220,21 @@ def test_an_image_of_a_feature_only_env_shows_the_true_target():
     found = detect_blobs(image, servo.sensor.palette)
     assert found.found.all() and np.abs(found.uv - servo.uv_star).max() < 0.5
     env.close()
+
+
+def test_a_zoom_env_keeps_the_nominal_camera_and_the_true_start_focal():
+    env = gym.make("vsgym/ZoomServo-v0", control="kinematic", true_system={"focal": 0.1})
+    servo = env.unwrapped
+    nominal_f = servo.camera0.f
+    _, info = env.reset(seed=5, options={"errors": {"focal": 0.0}})
+    model = servo.nominal_model
+    assert model.camera.f == nominal_f and model.camera.zoom is None
+    assert (
+        model.focal0
+        == servo.camera0.f
+        == pytest.approx(nominal_f * (1 + info["true_system"]["focal"]))
+    )
+    assert servo.camera0.zoom is not None  # the true camera keeps its lens
+    obs, *_ = env.step(np.zeros(7, np.float32))
+    assert np.isfinite(obs).all()
+    env.close()
