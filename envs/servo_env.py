@@ -32,6 +32,7 @@ from vsgym._types import Pose
 from vsgym.cameras import Camera, PinholeCamera
 from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import FeatureObservation
+from vsgym.envs.plant import TrueSystemVariation
 from vsgym.envs.robot import Robot
 from vsgym.envs.sensor import EyeInHandCamera, Measurement, SensorConfig
 from vsgym.envs.task import (
@@ -96,7 +97,13 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         target_scale=a["target_scale"],
         disc_radius=a["disc_radius"],
         difficulty=a["difficulty"],
-        errors=ErrorModel(a["focal_error"], a["pp_error"], a["xi_error"], a["depth_error"]),
+        errors=ErrorModel(
+            a["focal_error"],
+            a["pp_error"],
+            a["xi_error"],
+            a["depth_error"],
+            true_system=a["true_system"],
+        ),
         success_translation=a["success_translation"],
         success_rotation=a["success_rotation"],
         failure_penalty=a["failure_penalty"],
@@ -223,6 +230,12 @@ class ServoEnv(gym.Env, EzPickle):
         pixel_noise: std of the noise on the features, px.
         focal_error, pp_error, xi_error, depth_error: half-ranges of the per-episode
             calibration errors (relative, px, absolute, relative).
+        true_system: per-episode variation of the *true* camera, target and mount
+            (``vsgym.errors.TrueSystemRanges`` or a dict of its fields: focal, pp,
+            target_points, target_scale, mount_translation, mount_rotation; see
+            ``vsgym.envs.plant``); the nominal model stays the documented one, and
+            ``reset``'s ``info["true_system"]`` holds the episode's draw. None
+            (default): the same true system every episode.
         control: "velocity" (motors + physics) or "kinematic".
         max_speed, max_rotation_speed: twist of a unit action.
         success_translation, success_rotation: success tolerances (m, deg).
@@ -248,10 +261,10 @@ class ServoEnv(gym.Env, EzPickle):
     (``gymnasium.utils.EzPickle``), with a PyBullet client of their own, before any
     ``reset``; an env dropped without ``close()`` disconnects its client when collected.
 
-    Version history: v0, first release (``failure_penalty``, "raster" features and the
-    moving target added later, defaults unchanged; the reward became progress shaping
-    with a horizon-bounded failure cost, and ``horizon`` replaced the registered time
-    limit).
+    Version history: v0, first release (``failure_penalty``, "raster" features, the
+    moving target and ``true_system`` added later, defaults unchanged; the reward became
+    progress shaping with a horizon-bounded failure cost, and ``horizon`` replaced the
+    registered time limit).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -276,6 +289,7 @@ class ServoEnv(gym.Env, EzPickle):
         pp_error: float = 0.0,
         xi_error: float = 0.0,
         depth_error: float = 0.0,
+        true_system: Any = None,
         control: Literal["velocity", "kinematic"] = "velocity",
         max_speed: float = 0.1,
         max_rotation_speed: float = 0.5,
@@ -360,6 +374,10 @@ class ServoEnv(gym.Env, EzPickle):
         self.robot = Robot(self.world, control=control, hand_eye=sensor.mount)
         task.place(self.world)
         self.sensor = EyeInHandCamera(sensor, self.world, hide=(self.robot.body,))
+        renders = render_mode is not None or self.observation.needs_image
+        self.plant = TrueSystemVariation(
+            task.errors.true_system, self, renders=renders or sensor.features == "detected"
+        )
         self.q_goal, err = self.robot.inverse_kinematics(task.goal_pose())
         if err > 1e-5:
             raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
@@ -476,14 +494,13 @@ class ServoEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         rng, task, sensor = self.np_random, self.task, self.sensor
         task.reset(self.world)
+        true_system = self.plant.draw(rng, self)  # None: the nominal system, no draw
         sensor.reset()
         self.robot.reset_joints(self.q_goal)
-        if self._uv_goal is None:
+        if self._uv_goal is None or true_system is not None:
             self._uv_goal = self._reference_image()
         self.uv_star = self._uv_goal
-        self.nominal_model = task.draw_model(
-            rng, sensor.camera0, self.uv_star, self.max_twist, self.robot.dt, fixed
-        )
+        self.nominal_model = self.plant.nominal_model(task, rng, self, fixed)
         q = task.sample_start(rng, sensor, self.robot, self.q_goal)
         self.robot.reset_joints(q)
         self._T_wc = self.robot.camera_pose()
@@ -499,7 +516,10 @@ class ServoEnv(gym.Env, EzPickle):
         fe = feature_error(m.uv, m.visible, self.uv_star, sensor.camera)
         self._feature_error = fe
         outcome = Outcome({}, None, False, False, errors, fe, task.start_info(state))
-        return self.observation(m, self), self._info(m, outcome)
+        info = self._info(m, outcome)
+        if true_system is not None:
+            info["true_system"] = true_system.to_dict()
+        return self.observation(m, self), info
 
     def step(self, action):
         """Apply the action for one control period: the only step loop of the servo envs."""
@@ -553,6 +573,7 @@ class ServoEnv(gym.Env, EzPickle):
         """The eye-in-hand camera's RGB image now (the last measured one if it exists)."""
         if self._last is not None and self._last.image is not None:
             return self._last.image
+        self.plant.sync_bodies(self.world)
         return self.sensor.render(self._T_wc)
 
     def view(self, camera: PinholeCamera, T_wc: Pose) -> np.ndarray:
@@ -561,6 +582,7 @@ class ServoEnv(gym.Env, EzPickle):
 
         if self._view_renderer is None:
             self._view_renderer = PinholeRenderer(self.world.client_id)
+        self.plant.sync_bodies(self.world)
         return self._view_renderer.render(T_wc, camera=camera).rgb
 
     # --- helpers ----------------------------------------------------------------------------
