@@ -288,8 +288,10 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
     Returns:
         A dict of the terms (floats, or arrays for array inputs).
     """
-    if all(np.ndim(x) == 0 for x in (previous_error, error, success, failed, steps_left)):
-        # one env: plain floats (the array path below costs ~25 us, a sixth of a step)
+    args = (previous_error, error, success, failed, steps_left)
+    if not any(isinstance(x, np.ndarray) and x.ndim for x in args):
+        # one env: plain floats (the array path below costs ~25 us, a sixth of a step;
+        # np.ndim on each argument cost another ~20 us)
         floor = PROGRESS_FLOOR
         return {
             "progress": PROGRESS_SCALE
