@@ -91,6 +91,17 @@ vsgym/ResidualServoErrorGain-v0: &residual
 vsgym/ResidualServo-v0:
   <<: *residual
 
+# the varying-plant residual envs: the plant changes per episode, so the correction must
+# depend on what the policy observes (an MLP policy, not the linear map above)
+vsgym/ResidualServoTahri6-v0: &residual_plant
+  <<: *residual
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.5
+
+vsgym/ResidualServoMalis7-v0:
+  <<: *residual_plant
+
 # pure RL on the residual env (training/models/rl-ppo.json)
 vsgym/ResidualServoNoBase-v0:
   <<: *default
