@@ -92,13 +92,15 @@ ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
 from gymnasium.envs.registration import registry as _registry  # noqa: E402
 
 
-def _register_variant(new_id: str, base_id: str, **kwargs) -> str:
+def _register_variant(new_id: str, base_id: str, *, batched: bool = False, **kwargs) -> str:
+    """Register ``new_id``: ``base_id`` plus ``kwargs`` (and its batched env if ``batched``)."""
     base = _registry[base_id]
     register(
         id=new_id,
         entry_point=base.entry_point,
         max_episode_steps=base.max_episode_steps,
         kwargs={**base.kwargs, **kwargs},
+        vector_entry_point=base.vector_entry_point if batched else None,
     )
     return new_id
 
@@ -135,11 +137,24 @@ PIXEL_ENV_ID = _register_variant(
 image), at half the default start displacement: the env of the pixel-based (CNN)
 agent."""
 
+PRECISE_ENV_ID = _register_variant(
+    "vsgym/PinholeServoPrecise-v0",
+    "vsgym/PinholeServo-v0",
+    batched=True,
+    success_translation=0.001,
+    success_rotation=0.25,
+)
+"""The pinhole servo env with half its success tolerance (1 mm, 0.25 deg): the training
+env of ``training/models/pinhole-ppo.zip``, which is judged on ``vsgym/PinholeServo-v0``
+(trained to stop at 2 mm, PPO creeps up to the tolerance; trained to 1 mm it gets there
+sooner, and with margin for detected features)."""
+
 MODEL_ENV_IDS: tuple[str, ...] = (
     RESIDUAL_ERROR_GAIN_ID,
     RESIDUAL_NO_BASE_ID,
     ZOOM_CONTROL_FAST_ID,
     PIXEL_ENV_ID,
+    PRECISE_ENV_ID,
 )
 """The variants registered for shipped models (``vsgym train`` and ``evaluate`` take them)."""
 

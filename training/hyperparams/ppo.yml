@@ -42,6 +42,11 @@ vsgym/FisheyeServo-v0:
 vsgym/PinholeServoHard-v0:
   <<: *servo
 
+# the shipped pinhole model's env: half the tolerance, 1.5M steps
+vsgym/PinholeServoPrecise-v0:
+  <<: *servo
+  n_timesteps: 1500000
+
 # the pixel-based agent: NatureCNN on 84x84 images, 8 PyBullet envs (rendering); images
 # are not normalized (SB3 scales them to [0, 1]), rewards are
 vsgym/PinholeServoPixels-v0:
