@@ -73,6 +73,24 @@ ZOOM_CONTROL_HORIZON = 200
 """ZoomControl's default ``horizon``."""
 register(id=ZOOM_CONTROL_ID, entry_point="vsgym.envs.zoom_control:ZoomControlEnv")
 
+# zoom while tracking: a moving target, motion blur, per-episode target size and distance
+ZOOM_TRACK_ID = "vsgym/ZoomTrack-v0"
+ZOOM_TRACK_KWARGS = {
+    "detection": "fast",
+    "target_speed": 0.02,
+    "exposure": 1.0 / 30.0,
+    "target_scale_range": (0.2, 0.4),
+    "goal_distance_range": (0.2, 0.45),
+    "success_translation": 0.01,
+    "success_rotation": 1.0,
+}
+"""The arguments that make ``vsgym/ZoomTrack-v0`` of ``ZoomControlEnv``."""
+register(
+    id=ZOOM_TRACK_ID,
+    entry_point="vsgym.envs.zoom_control:ZoomControlEnv",
+    kwargs=ZOOM_TRACK_KWARGS,
+)
+
 HARD_ENV_ID = "vsgym/PinholeServoHard-v0"
 """The pinhole servo env with large start rolls (``start_rotation`` (10, 10, 180) deg)."""
 TRACK_ENV_ID = "vsgym/PinholeTrackServo-v0"
@@ -80,7 +98,9 @@ TRACK_ENV_ID = "vsgym/PinholeTrackServo-v0"
 
 SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
 """The servo envs (twist actions, every ``obs_mode``; analytic controllers act on them)."""
-ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+ZOOM_ENV_IDS: tuple[str, ...] = (ZOOM_CONTROL_ID, ZOOM_TRACK_ID)
+"""The zoom-control envs (``ZoomControlEnv``: the agent drives the zoom only)."""
+ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + ZOOM_ENV_IDS
 """Every registered environment id."""
 
 # -- the ids of the shipped models' env settings -------------------------------------------

@@ -7,6 +7,19 @@ projection of the target points; "detected", colour-blob centroids on the render
 without rendering) and its exposure. ``EyeInHandCamera`` turns a camera pose into a
 ``Measurement`` (pixels, visibility, image) of the target that its ``World`` holds.
 
+**Motion blur** (``exposure`` T > 0 s): ``open_shutter(T_wc, dt)`` marks the start of a
+control period (camera pose, focal, target pose); the next ``measure`` integrates the
+image over the period's last T seconds: K sub-frames at the midpoints of K equal parts
+of the exposure, the camera and target poses interpolated between the period's start
+and end (translation linear, rotation ``scipy`` Slerp), the focal linear (a zoom rate is
+constant over a step), and the K images averaged. K is about one sub-frame per pixel of
+the target points' image motion over the exposure (``SUBFRAME_PX``), at least 1 and at
+most ``max_subframes``. The rendered path averages K rendered images; the raster path
+averages K rasterized ones (``vsgym.envs.raster.blurred_raster_image``); both then detect
+the colour blobs as usual, so a smeared disc gives a shifted, stretched or lost blob.
+Exact ("true") features are not blurred. A measurement without an open shutter (the
+start of an episode, a reference image) is a still image at its pose.
+
 Conventions: camera frame x right, y down, z forward; ``T_wc`` maps camera-frame
 coordinates into the world frame; pixels (u, v) with the pixel-centre convention of
 ``vsgym.envs.render``.
@@ -14,12 +27,14 @@ coordinates into the world frame; pixels (u, v) with the pixel-centre convention
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
-from vsgym._checks import choice, finite_scalar, float_array
+from vsgym._checks import choice, finite_scalar, float_array, positive_int
 from vsgym._types import Pose
 from vsgym.cameras import Camera, PinholeCamera, UnifiedCamera, ZoomLens
 from vsgym.envs.robot import DEFAULT_HAND_EYE
@@ -34,6 +49,8 @@ CAMERA_MODELS: tuple[str, ...] = ("pinhole", "fisheye")
 """Camera models of the sensor: ``PinholeCamera`` and the unified ``UnifiedCamera``."""
 FEATURE_SOURCES: tuple[str, ...] = ("true", "detected", "raster")
 """Where the features come from (see the module docstring)."""
+SUBFRAME_PX = 1.0
+"""Image motion (px) per sub-frame of a blurred image: K = ceil(motion / SUBFRAME_PX)."""
 
 
 @dataclass(frozen=True)
@@ -51,7 +68,9 @@ class SensorConfig:
             (0.5 f, 4 f, 2 f)).
         features: "true", "detected" or "raster".
         pixel_noise: std of Gaussian noise added to the features, px (every source).
-        exposure: exposure time, s; only 0 (an instantaneous image) is implemented.
+        exposure: exposure time, s (0: an instantaneous image; > 0: motion blur over
+            the last ``exposure`` s of each control period, at most one period).
+        max_subframes: most sub-frames of a blurred image (the cap on K).
         initial_focal: focal to which the lens is set once the start pose is drawn
             (None: ``focal``); start poses are checked at ``focal``.
         mount: (4, 4) pose of the camera in the arm's last link (T_link_cam).
@@ -70,6 +89,7 @@ class SensorConfig:
     pixel_noise: float = 0.0
     exposure: float = 0.0
     initial_focal: float | None = None
+    max_subframes: int = 16
     mount: Pose = field(default_factory=lambda: DEFAULT_HAND_EYE.copy(), compare=False)
 
     def __post_init__(self) -> None:
@@ -82,10 +102,8 @@ class SensorConfig:
         if self.initial_focal is not None and not self.zoom:
             raise ValueError(f"initial_focal={self.initial_focal} needs zoom=True")
         finite_scalar("pixel_noise", self.pixel_noise, nonneg=True)
-        if finite_scalar("exposure", self.exposure, nonneg=True) > 0:
-            raise ValueError(
-                f"exposure={self.exposure}: only exposure=0 (no motion blur) is implemented"
-            )
+        finite_scalar("exposure", self.exposure, nonneg=True)
+        positive_int("max_subframes", self.max_subframes)
         float_array("mount", self.mount, (4, 4))
         if self.focal is not None:
             finite_scalar("focal", self.focal, positive=True)
@@ -148,6 +166,7 @@ class EyeInHandCamera:
         self.camera: Camera = self.camera0
         self._hide = hide
         self._renderer = None
+        self._shutter: tuple[Pose, Camera, Pose, float] | None = None
 
     @property
     def n_points(self) -> int:
@@ -163,8 +182,30 @@ class EyeInHandCamera:
 
     # --- the lens ------------------------------------------------------------------------
     def reset(self) -> None:
-        """Back to the start camera (``camera0``)."""
+        """Back to the start camera (``camera0``), no exposure under way."""
         self.camera = self.camera0
+        self._shutter = None
+
+    def open_shutter(self, T_wc: Pose, dt: float) -> None:
+        """Start a control period of ``dt`` s at camera pose ``T_wc`` (world frame).
+
+        Records the camera pose, the lens and the target pose now, from which the next
+        ``measure`` interpolates its exposure (the period's last ``exposure`` s). Does
+        nothing without motion blur (``exposure`` 0).
+
+        Raises:
+            ValueError: an exposure longer than the period.
+        """
+        exposure = self.config.exposure
+        if exposure == 0:
+            return
+        if exposure > dt:
+            raise ValueError(
+                f"exposure={exposure} s is longer than the control period dt={dt} s: an "
+                "image integrates at most one period"
+            )
+        T = np.array(T_wc, dtype=float)
+        self._shutter = (T, self.camera, self.world.target_pose, exposure / dt)
 
     def start(self) -> None:
         """Set the lens to the configuration's ``initial_focal``, if it has one."""
@@ -184,15 +225,15 @@ class EyeInHandCamera:
         """Exact pixels (N, 2) through the current camera, and visibility (N,)."""
         return self.camera.project_visible(self.points_in_camera(T_wc))
 
-    def render(self, T_wc: Pose) -> np.ndarray:
-        """The current camera's RGB image (H, W, 3) uint8 at ``T_wc``."""
+    def render(self, T_wc: Pose, camera: Camera | None = None) -> np.ndarray:
+        """The RGB image (H, W, 3) uint8 at ``T_wc`` of ``camera`` (default the current)."""
         from vsgym.envs.render import renderer_for
 
         if self._renderer is None:
             # the eye-in-hand camera leaves the arm out: TinyRenderer has no culling and
             # would pay for its meshes even out of view
             self._renderer = renderer_for(self.world.client_id, self.camera0, hide=self._hide)
-        return self._renderer.render(T_wc, camera=self.camera).rgb
+        return self._renderer.render(T_wc, camera=camera or self.camera).rgb
 
     def measure(
         self,
@@ -214,14 +255,22 @@ class EyeInHandCamera:
             ValueError: pixel noise without a generator.
         """
         cfg = self.config
-        img = None
-        if cfg.features == "detected" or image:
-            img = self.render(T_wc)
+        shutter, self._shutter = self._shutter, None  # an exposure makes one image
+        if cfg.exposure > 0:
+            frames = self._subframes(T_wc, shutter)
+            img = self._render_frames(frames) if cfg.features == "detected" or image else None
+            det = None
+            if cfg.features == "raster":
+                det = self._raster_frames(frames)
+            elif cfg.features == "detected":
+                det = self._detect(T_wc, img)
+        else:
+            img = self.render(T_wc) if cfg.features == "detected" or image else None
+            det = None if cfg.features == "true" else self._detect(T_wc, img)
         pixels = None
-        if cfg.features == "true":
+        if det is None:
             uv, visible = self.project(T_wc)
         else:
-            det = self._detect(T_wc, img)
             uv, visible, pixels = det.uv, det.found, det.pixels
         if noise and cfg.pixel_noise > 0:
             if rng is None:
@@ -229,15 +278,105 @@ class EyeInHandCamera:
             uv = uv + rng.normal(0.0, cfg.pixel_noise, uv.shape)
         return Measurement(uv, visible, img, pixels)
 
+    def _disc_faces(self, T_wc: Pose, T_wt: Pose) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N, 3) of the discs' visible faces and their normal, camera frame."""
+        T_ct = invert(T_wc) @ T_wt
+        n = T_ct[:3, 2]  # the discs face the target frame's -z; either sign will do
+        # the visible face is half a disc thickness nearer the camera than the point
+        return transform_points(T_ct, self.world.target.points) - 0.5 * DISC_THICKNESS * n, n
+
     def _detect(self, T_wc: Pose, img: np.ndarray | None):
         if self.config.features == "raster":
             from vsgym.envs.raster import rasterize_discs
 
-            T_ct = invert(T_wc) @ self.world.target_pose
-            n = T_ct[:3, 2]  # the discs face the target frame's -z; either sign will do
-            # the visible face is half a disc thickness nearer the camera than the point
-            centers = transform_points(T_ct, self.world.target.points) - 0.5 * DISC_THICKNESS * n
+            centers, n = self._disc_faces(T_wc, self.world.target_pose)
             return rasterize_discs(self.camera, centers, n, self.world.disc_radius)
         from vsgym.envs.detect import detect_blobs
 
         return detect_blobs(img, self.palette)
+
+    # --- motion blur -------------------------------------------------------------------
+    def _subframes(self, T_wc: Pose, shutter) -> list[tuple[Pose, Camera, Pose]]:
+        """(T_wc, camera, T_wt) of each sub-frame of the exposure that ends now."""
+        end = (np.asarray(T_wc, dtype=float), self.camera, self.world.target_pose)
+        if shutter is None:  # no period under way: a still image
+            return [end]
+        T0, camera0, T_wt0, fraction = shutter
+        s0 = 1.0 - fraction  # the exposure covers [s0, 1] of the period
+        path = _Path(T0, end[0], camera0, self.camera, T_wt0, end[2])
+        a, b = path.at(np.array([s0, 1.0]))
+        k = math.ceil(self._image_motion(a, b) / SUBFRAME_PX)
+        k = min(max(k, 1), self.config.max_subframes)
+        return path.at(s0 + fraction * (np.arange(k) + 0.5) / k)
+
+    def _image_motion(self, a, b) -> float:
+        """Largest image motion (px) of a target point between two sub-frames (0 if none)."""
+        uv = []
+        for T_wc, camera, T_wt in (a, b):
+            X = transform_points(invert(T_wc) @ T_wt, self.world.target.points)
+            uv.append(camera.project(X))
+        ok = uv[0][1] & uv[1][1]
+        if not ok.any():
+            return 0.0
+        return float(np.max(np.linalg.norm(uv[1][0][ok] - uv[0][0][ok], axis=1)))
+
+    def _render_frames(self, frames) -> np.ndarray:
+        """The mean of the sub-frames' rendered images (a moving target is moved back)."""
+        world, T_wt = self.world, self.world.target_pose
+        total = None
+        for T_wc, camera, T_wt_k in frames:
+            if T_wt_k is not T_wt:
+                world.move_target(T_wt_k)
+            img = self.render(T_wc, camera=camera)
+            total = img.astype(np.float64) if total is None else total + img
+        if world.target_pose is not T_wt:
+            world.move_target(T_wt)
+        return np.rint(total / len(frames)).astype(np.uint8)
+
+    def _raster_frames(self, frames):
+        """Blob detection on the mean of the sub-frames' rasterized images."""
+        from vsgym.envs.raster import detect_blurred_discs
+
+        faces = [self._disc_faces(T_wc, T_wt) for T_wc, _, T_wt in frames]
+        return detect_blurred_discs(
+            [camera for _, camera, _ in frames],
+            [c for c, _ in faces],
+            [n for _, n in faces],
+            self.world.disc_radius,
+            self.palette,
+        )
+
+
+class _Path:
+    """Camera pose, lens and target pose over a control period, at fractions s in [0, 1].
+
+    Poses: translation linear, rotation by Slerp (a constant twist over a short step);
+    the focal linear (a constant zoom rate). An end that does not change is returned as
+    is, so that a static target or a fixed lens is never copied.
+    """
+
+    def __init__(self, T0: Pose, T1: Pose, camera0: Camera, camera1: Camera, W0: Pose, W1: Pose):
+        self.camera0, self.camera1 = camera0, camera1
+        self.T = (T0, T1, _slerp(T0, T1))
+        self.W = (W0, W1, None if W0 is W1 or np.array_equal(W0, W1) else _slerp(W0, W1))
+
+    def at(self, s: np.ndarray) -> list[tuple[Pose, Camera, Pose]]:
+        poses = _interpolate(*self.T, s)
+        W0, W1, slerp = self.W
+        targets = [W1] * len(s) if slerp is None else _interpolate(W0, W1, slerp, s)
+        f0, f1 = self.camera0.f, self.camera1.f
+        cams = [
+            self.camera1 if f0 == f1 else self.camera1.with_focal(f0 + si * (f1 - f0)) for si in s
+        ]
+        return list(zip(poses, cams, targets, strict=True))
+
+
+def _slerp(T0: Pose, T1: Pose) -> Slerp:
+    return Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+
+
+def _interpolate(T0: Pose, T1: Pose, slerp: Slerp, s: np.ndarray) -> list[Pose]:
+    out = np.tile(np.eye(4), (len(s), 1, 1))
+    out[:, :3, :3] = slerp(s).as_matrix()
+    out[:, :3, 3] = T0[:3, 3] + s[:, None] * (T1[:3, 3] - T0[:3, 3])
+    return list(out)

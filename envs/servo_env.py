@@ -470,6 +470,8 @@ class ServoEnv(gym.Env, EzPickle):
         fixed = self._checked_options(options)
         super().reset(seed=seed)
         rng, task, sensor = self.np_random, self.task, self.sensor
+        if task.draw_episode(rng, self.world):  # a new target size or distance
+            self._uv_goal = None
         task.reset(self.world)
         sensor.reset()
         self.robot.reset_joints(self.q_goal)
@@ -502,6 +504,7 @@ class ServoEnv(gym.Env, EzPickle):
             raise ValueError("call reset() before step(): this env has no episode yet")
         a = self._checked_action(action)
         twist, rate = self.actuator.command(a, self)
+        self.sensor.open_shutter(self._T_wc, self.robot.dt)  # the motion blur's start
         self.robot.apply_twist(twist, self._T_wc)
         if rate is not None:
             self.sensor.zoom(rate, self.robot.dt)

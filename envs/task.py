@@ -299,6 +299,11 @@ class ServoTask:
             counts the steps left to it).
         start_rotation: largest start rotation (tilt about x, tilt about y, roll about
             the optical axis), deg, times ``difficulty``.
+        target_scale_range: (lo, hi): the target's scale (points and discs) drawn
+            uniformly per episode from the env's generator (None: ``target_scale``).
+        goal_distance_range: (lo, hi), m: the mean depth of the points at the goal drawn
+            uniformly per episode (None: that of the scaled set, 0.295 m for malis7 at
+            0.3); the camera's goal pose stays, the target moves along its axis.
     """
 
     def __init__(
@@ -315,6 +320,8 @@ class ServoTask:
         reference: str = "measured",
         horizon: int = 300,
         start_rotation: tuple[float, float, float] = (10.0, 10.0, 30.0),
+        target_scale_range: tuple[float, float] | None = None,
+        goal_distance_range: tuple[float, float] | None = None,
     ) -> None:
         choice("target", target, TARGET_NAMES)
         self.reference = choice("reference", reference, ("measured", "exact"))
@@ -336,18 +343,61 @@ class ServoTask:
                 f"start_rotation must be three non-negative angles (deg), got {start_rotation!r}"
             )
         self.start_rotation = np.deg2rad(rot)
-        base = get_target(target)
-        s = finite_scalar("target_scale", target_scale, positive=True)
-        desired = base.desired_pose.copy()
-        desired[:3, 3] *= s
-        self.target = Target(base.name, base.points * s, desired, base.source)
-        self.T_wc_goal0 = make_pose(LOOK_DOWN, list(GOAL_POSITION))
-        self.T_wt0 = self.T_wc_goal0 @ invert(self.target.desired_pose)
-        self.disc_radius = (
+        self.target_scale = finite_scalar("target_scale", target_scale, positive=True)
+        self._base = get_target(target)
+        # the radius at ``target_scale``; a per-episode scale scales it with the points
+        self._disc_radius = (
             finite_scalar("disc_radius", disc_radius, positive=True)
             if disc_radius is not None
-            else (0.025 if target != "malis7" else 0.006) * s / 0.3
+            else (0.025 if target != "malis7" else 0.006) * self.target_scale / 0.3
         )
+        self.target_scale_range = _range("target_scale_range", target_scale_range)
+        self.goal_distance_range = _range("goal_distance_range", goal_distance_range)
+        self.T_wc_goal0 = make_pose(LOOK_DOWN, list(GOAL_POSITION))
+        self._set_geometry(self.target_scale, None)
+
+    def _set_geometry(self, scale: float, distance: float | None) -> None:
+        """The target at ``scale`` (points and discs), ``distance`` m in front of the goal.
+
+        ``distance``: mean depth of the points in the goal camera (None: the papers' set
+        scaled, as at ``target_scale``); the camera's goal pose never changes, the target
+        is placed in front of it.
+        """
+        base = self._base
+        desired = base.desired_pose.copy()
+        desired[:3, 3] *= scale
+        points = base.points * scale
+        if distance is not None:  # move the camera back along its axis (target frame z)
+            desired[2, 3] = float(np.mean(points[:, 2])) - distance
+        self.target = Target(base.name, points, desired, base.source)
+        self.T_wt0 = self.T_wc_goal0 @ invert(self.target.desired_pose)
+        # (the default scale keeps the radius exactly: x * s / s may differ from x)
+        r = self._disc_radius
+        self.disc_radius = r if scale == self.target_scale else r * scale / self.target_scale
+
+    @property
+    def goal_distance(self) -> float:
+        """Mean depth of the target points in the goal camera now, m."""
+        X = transform_points(invert(self.target.desired_pose), self.target.points)
+        return float(np.mean(X[:, 2]))
+
+    def draw_episode(self, rng: np.random.Generator, world: World) -> bool:
+        """Draw the episode's target size and distance (``*_range``) and place the target.
+
+        Draws nothing (and keeps the generator's stream) without a range. Returns whether
+        the target changed, i.e. whether the reference image must be taken again.
+        """
+        if self.target_scale_range is None and self.goal_distance_range is None:
+            return False
+        scale = self.target_scale
+        if self.target_scale_range is not None:
+            scale = float(rng.uniform(*self.target_scale_range))
+        distance = None
+        if self.goal_distance_range is not None:
+            distance = float(rng.uniform(*self.goal_distance_range))
+        self._set_geometry(scale, distance)
+        self.place(world)
+        return True
 
     @property
     def n_points(self) -> int:
@@ -567,6 +617,21 @@ class MovingTargetTask(ServoTask):
     def start_info(self, state: StepState) -> dict[str, Any]:
         """The target's offset and speed at reset (zero)."""
         return {"target_offset_m": self.offset.copy(), "target_speed": 0.0}
+
+
+def _range(name: str, value) -> tuple[float, float] | None:
+    """A (lo, hi) range of positive floats with lo <= hi, or None."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"{name} must be a (lo, hi) pair of numbers or None, got {value!r}"
+        ) from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ValueError(f"{name} must satisfy 0 < lo <= hi (finite), got {value!r}")
+    return lo, hi
 
 
 def vertex_depth_errors(rng: np.random.Generator, depth_error: float, n_points: int) -> np.ndarray:

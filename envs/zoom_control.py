@@ -21,7 +21,14 @@ from vsgym.controllers import IBVS, InvariantFeatures
 from vsgym.envs.layout import ObservationLayout
 from vsgym.envs.sensor import Measurement, SensorConfig
 from vsgym.envs.servo_env import ServoEnv
-from vsgym.envs.task import ErrorModel, Outcome, ServoTask, StepState, feature_error
+from vsgym.envs.task import (
+    ErrorModel,
+    MovingTargetTask,
+    Outcome,
+    ServoTask,
+    StepState,
+    feature_error,
+)
 from vsgym.geometry import pose_error
 
 __all__ = [
@@ -31,6 +38,7 @@ __all__ = [
     "ZoomControlEnv",
     "OBSERVATION_NAMES",
     "ZoomTask",
+    "ZoomTrackTask",
     "InvariantZoomAction",
     "ZoomObservation",
 ]
@@ -122,6 +130,36 @@ class ZoomTask(ServoTask):
             terms, reason, limit or at_horizon, False, (t_err, r_err), fe,
             {"detection_error_px": det_err},
         )  # fmt: skip
+
+
+class ZoomTrackTask(ZoomTask, MovingTargetTask):
+    """``ZoomTask`` with the target moving as in ``MovingTargetTask``: zoom while tracking.
+
+    The reward, success and episode end are ``ZoomTask``'s, judged against the moving
+    goal (success at the horizon: every point detected, the camera within the tolerances
+    of the goal as it is then); the trajectory is ``MovingTargetTask``'s. ``info`` adds
+    ``target_offset_m`` and ``target_speed``.
+
+    Args:
+        **kwargs: as for ``ZoomTask`` and ``MovingTargetTask`` (``speed``,
+            ``acceleration``, ``turn_time``, ``radius``).
+    """
+
+    def _motion_info(self) -> dict[str, Any]:
+        return {
+            "target_offset_m": self.offset.copy(),
+            "target_speed": float(np.linalg.norm(self.velocity)),
+        }
+
+    def start_info(self, state: StepState) -> dict[str, Any]:
+        """The detection error, the target's offset and speed at the start."""
+        return {**super().start_info(state), **self._motion_info()}
+
+    def evaluate(self, state: StepState) -> Outcome:
+        """``ZoomTask.evaluate`` against the moving goal, with the target's motion."""
+        outcome = super().evaluate(state)
+        outcome.info.update(self._motion_info())
+        return outcome
 
 
 class InvariantZoomAction:
@@ -237,12 +275,13 @@ def _zoom_parts(a: dict[str, Any]) -> tuple[SensorConfig, ZoomTask]:
         zoom=True,
         lens=(f_min, f_max, finite_scalar("max_zoom_rate", a["max_zoom_rate"], positive=True)),
         features="detected" if a["detection"] == "rendered" else "raster",
+        exposure=a["exposure"],
         initial_focal=finite_scalar(
             "initial_focal", f_min if initial is None else initial, positive=True
         ),
     )
     sensor.camera()  # checks the focal range
-    task = ZoomTask(
+    task_kwargs = dict(
         target="malis7",
         horizon=a["horizon"],
         disc_radius=a["disc_radius"],
@@ -250,7 +289,22 @@ def _zoom_parts(a: dict[str, Any]) -> tuple[SensorConfig, ZoomTask]:
         errors=ErrorModel(focal=a["focal_error"], depth=a["depth_error"]),
         success_translation=a["success_translation"],
         success_rotation=a["success_rotation"],
+        target_scale_range=a["target_scale_range"],
+        goal_distance_range=a["goal_distance_range"],
     )
+    if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
+        task: ZoomTask = ZoomTrackTask(
+            speed=a["target_speed"],
+            acceleration=a["target_acceleration"],
+            turn_time=a["target_turn_time"],
+            **task_kwargs,
+        )
+    else:
+        # a static target has no trajectory: its settings would be ignored, refuse them
+        for name, default in {"target_acceleration": 0.05, "target_turn_time": 2.0}.items():
+            if a[name] != default:
+                raise ValueError(f"{name}={a[name]!r} needs a moving target (target_speed > 0)")
+        task = ZoomTask(**task_kwargs)
     return sensor, task
 
 
@@ -358,6 +412,12 @@ class ZoomControlEnv(ServoEnv):
         control: str = "kinematic",
         success_translation: float = 0.002,
         success_rotation: float = 0.5,
+        target_speed: float = 0.0,
+        target_acceleration: float = 0.05,
+        target_turn_time: float = 2.0,
+        exposure: float = 0.0,
+        target_scale_range: tuple[float, float] | None = None,
+        goal_distance_range: tuple[float, float] | None = None,
         render_mode: str | None = None,
         render_view: str = "camera",
         render_width: int | None = None,

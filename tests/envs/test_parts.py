@@ -96,7 +96,9 @@ def test_env_parts_need_no_client():
 
 def test_sensor_config_refuses_what_it_cannot_do():
     with pytest.raises(ValueError, match="exposure"):
-        SensorConfig(exposure=0.01)
+        SensorConfig(exposure=-0.01)
+    with pytest.raises(TypeError, match="max_subframes"):
+        SensorConfig(exposure=0.01, max_subframes=2.5)
     with pytest.raises(ValueError, match="feature_source must be one of"):
         SensorConfig(features="sift")
     with pytest.raises(ValueError, match="initial_focal"):
