@@ -9,12 +9,14 @@ without rendering) and its exposure. ``EyeInHandCamera`` turns a camera pose int
 
 **Motion blur** (``exposure`` T > 0 s): ``open_shutter(T_wc, dt)`` marks the start of a
 control period (camera pose, focal, target pose); the next ``measure`` integrates the
-image over the period's last T seconds: K sub-frames at the midpoints of K equal parts
-of the exposure, the camera and target poses interpolated between the period's start
+image over the period's last T seconds: K sub-frames evenly spaced from the start to the
+end of the exposure, the camera and target poses interpolated between the period's start
 and end (translation linear, rotation ``scipy`` Slerp), the focal linear (a zoom rate is
-constant over a step), and the K images averaged. K is about one sub-frame per pixel of
-the target points' image motion over the exposure (``SUBFRAME_PX``), at least 1 and at
-most ``max_subframes``. The rendered path averages K rendered images; the raster path
+constant over a step), and the K images averaged with equal weights. K is one more than
+the largest image motion of a target point over the exposure in pixels (``SUBFRAME_PX``),
+so that sub-frames are at most a pixel apart and a disc moving v px leaves a streak of
+v px, capped at ``max_subframes`` (16: beyond 15 px of motion the sub-frames are further
+apart); no motion, one sub-frame. The rendered path averages K rendered images; the raster path
 averages K rasterized ones (``vsgym.envs.raster.blurred_raster_image``); both then detect
 the colour blobs as usual, so a smeared disc gives a shifted, stretched or lost blob.
 Exact ("true") features are not blurred. A measurement without an open shutter (the
@@ -50,7 +52,7 @@ CAMERA_MODELS: tuple[str, ...] = ("pinhole", "fisheye")
 FEATURE_SOURCES: tuple[str, ...] = ("true", "detected", "raster")
 """Where the features come from (see the module docstring)."""
 SUBFRAME_PX = 1.0
-"""Image motion (px) per sub-frame of a blurred image: K = ceil(motion / SUBFRAME_PX)."""
+"""Largest image motion (px) between sub-frames: K = ceil(motion / SUBFRAME_PX) + 1."""
 
 
 @dataclass(frozen=True)
@@ -305,9 +307,11 @@ class EyeInHandCamera:
         s0 = 1.0 - fraction  # the exposure covers [s0, 1] of the period
         path = _Path(T0, end[0], camera0, self.camera, T_wt0, end[2])
         a, b = path.at(np.array([s0, 1.0]))
-        k = math.ceil(self._image_motion(a, b) / SUBFRAME_PX)
-        k = min(max(k, 1), self.config.max_subframes)
-        return path.at(s0 + fraction * (np.arange(k) + 0.5) / k)
+        motion = self._image_motion(a, b)
+        if motion == 0:  # nothing moved in the image: the still image at the end
+            return [end]
+        k = min(math.ceil(motion / SUBFRAME_PX) + 1, self.config.max_subframes)
+        return path.at(np.linspace(s0, 1.0, k))
 
     def _image_motion(self, a, b) -> float:
         """Largest image motion (px) of a target point between two sub-frames (0 if none)."""
@@ -332,6 +336,29 @@ class EyeInHandCamera:
         if world.target_pose is not T_wt:
             world.move_target(T_wt)
         return np.rint(total / len(frames)).astype(np.uint8)
+
+    def raster_image(self, T_wc: Pose) -> np.ndarray:
+        """The fast path's image (H, W, 3) uint8 at ``T_wc``: the discs on white.
+
+        Blurred over the exposure under way (``open_shutter``, without consuming it), a
+        still image without one; the colour detector of "raster" features reads it (for
+        figures and tests: the detection draws only the box that the discs cover).
+        """
+        from vsgym.envs.raster import BACKGROUND, blurred_raster_image
+
+        frames = self._subframes(T_wc, self._shutter if self.config.exposure > 0 else None)
+        faces = [self._disc_faces(T, W) for T, _, W in frames]
+        crop, (r0, c0) = blurred_raster_image(
+            [camera for _, camera, _ in frames],
+            [c for c, _ in faces],
+            [n for _, n in faces],
+            self.world.disc_radius,
+            self.palette,
+        )
+        img = np.empty((self.camera.height, self.camera.width, 3), np.uint8)
+        img[:] = BACKGROUND.astype(np.uint8)
+        img[r0 : r0 + crop.shape[0], c0 : c0 + crop.shape[1]] = crop
+        return img
 
     def _raster_frames(self, frames):
         """Blob detection on the mean of the sub-frames' rasterized images."""
