@@ -95,6 +95,7 @@ class TuneTask:
     episodes: int
     seed: int  # the first training episode's seed
     env_kwargs: dict
+    env_id: str = ZOOM_ID
 
 
 def evaluate_candidate(task: TuneTask) -> dict[str, Any]:
@@ -102,9 +103,9 @@ def evaluate_candidate(task: TuneTask) -> dict[str, Any]:
     from vsgym.envs.evaluation import evaluate_policy
     from vsgym.envs.policies import make_policy
 
-    policy = make_policy(task.name, ZOOM_ID, policy_kwargs=task.params)
+    policy = make_policy(task.name, task.env_id, policy_kwargs=task.params)
     result = evaluate_policy(
-        ZOOM_ID, policy, task.episodes, seed=task.seed, env_kwargs=task.env_kwargs
+        task.env_id, policy, task.episodes, seed=task.seed, env_kwargs=task.env_kwargs
     )
     final = np.array([e.pose_errors[-1] for e in result.episodes])
     return {
@@ -124,6 +125,7 @@ def tune_rule(
     seed: int = 0,
     env_kwargs: dict | None = None,
     runner: Callable[[Callable, list], list] = run_tasks,
+    env_id: str = ZOOM_ID,
 ) -> dict[str, Any]:
     """Random search of ``name``'s parameters on the training episodes.
 
@@ -134,6 +136,7 @@ def tune_rule(
         seed: the first episode's seed (training seeds: below 10000) and the search's.
         env_kwargs: the env's arguments (default: the fast detection path, as the agent).
         runner: ``runner(evaluate_candidate, tasks)`` -> results in order.
+        env_id: the zoom env it is tuned on (``vsgym.envs.ZOOM_ENV_IDS``).
 
     Returns:
         The best parameters, every candidate's scores and the budget in episodes.
@@ -147,7 +150,9 @@ def tune_rule(
     env_kwargs = {"detection": "fast", **(env_kwargs or {})}
     rng = np.random.default_rng([seed, sorted(SEARCH_SPACES).index(name)])
     params = [{}] + [sample_params(name, rng) for _ in range(candidates - 1)]
-    tasks = [TuneTask(name, i, p, episodes, seed, env_kwargs) for i, p in enumerate(params)]
+    tasks = [
+        TuneTask(name, i, p, episodes, seed, env_kwargs, env_id) for i, p in enumerate(params)
+    ]
     results = runner(evaluate_candidate, tasks)
     best = max(results, key=lambda r: (r["success_rate"], -r["median_translation_error_mm"]))
     return {
@@ -158,5 +163,6 @@ def tune_rule(
         "budget_episodes": candidates * episodes,
         "episodes_per_candidate": episodes,
         "seeds": [seed, seed + episodes - 1],
+        "env_id": env_id,
         "env_kwargs": env_kwargs,
     }

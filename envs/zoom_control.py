@@ -368,6 +368,32 @@ class ZoomControlEnv(ServoEnv):
     visibility and blob sizes (what the heuristic zoom law reads). ``reset`` takes the
     options of ``ServoEnv.reset`` (``{"errors": {"focal": e, "depth": ...}}``).
 
+    **Tracking** (``vsgym/ZoomTrack-v0``, where the trade-off is open): the same env with
+    a moving target, motion blur and a new target every episode, so that no focal and no
+    fixed rule fits every episode:
+
+    - the target moves on ``MovingTargetTask``'s smooth random trajectory (speed at most
+      ``target_speed`` = 0.02 m/s, acceleration at most ``target_acceleration``, a new
+      heading on average every ``target_turn_time`` s, within 8 cm of its start) and the
+      goal moves with it (``ZoomTrackTask``); the invariant controller tracks it with a
+      lag, which a narrow field of view turns into lost points;
+    - each image integrates the motion over ``exposure`` = 1/30 s (a whole control
+      period; ``SensorConfig.exposure``): the raster discs are drawn at sub-frames about
+      a pixel of image motion apart and averaged, then detected, so a disc moving fast
+      in the image (a fast zoom, a fast transient, a long focal) is smeared, its centroid
+      lags, and a disc smeared over more than about 1.6 times its size is not detected;
+    - per episode, drawn from the env's generator at reset: the target's scale uniform
+      in ``target_scale_range`` (0.2-0.4: discs of 2-4 mm radius on a target 2.4-4.8 cm
+      wide) and its mean depth at the goal in ``goal_distance_range`` (0.2-0.45 m): the
+      focal at which the target fills the image varies 4.5-fold between episodes;
+    - success within 1 cm and 1 deg of the moving goal at the horizon (the tracking lag
+      of the invariant controller at gain 2 is up to 1 cm), every point detected then.
+
+    Features on the fast detection path (the raster discs, blurred); ``detection=
+    "rendered"`` renders and averages the sub-frames in PyBullet instead (about K times
+    the cost of a rendered step). Spaces, reward terms, start and end are those above;
+    ``info`` adds ``target_offset_m`` and ``target_speed``.
+
     **Parts**: a configuration of ``ServoEnv``'s parts: a zoom ``SensorConfig`` (detected
     or raster features), ``ZoomTask`` (reward, success at the horizon, exact reference),
     ``InvariantZoomAction`` (the controller in the loop) and ``ZoomObservation``; the step
@@ -388,9 +414,16 @@ class ZoomControlEnv(ServoEnv):
             without rendering, for training; evaluate on "rendered").
         difficulty, focal_error, depth_error, control: as for ``ServoEnv``.
         success_translation, success_rotation: as for ``ServoEnv``.
+        target_speed, target_acceleration, target_turn_time: a moving target, as for
+            ``ServoEnv`` (0: static).
+        exposure: exposure time of each image, s, at most one step (0: no motion blur).
+        target_scale_range: (lo, hi) of the target's per-episode scale (None: 0.3).
+        goal_distance_range: (lo, hi) of the target's per-episode mean depth at the goal,
+            m (None: 0.295 m).
         render_mode, render_view, render_width, render_height: as for ``ServoEnv``.
 
-    Version history: v0, first release.
+    Version history: v0, first release (the moving target, motion blur and per-episode
+    target arguments added later, defaults unchanged; ``vsgym/ZoomTrack-v0`` sets them).
     """
 
     def __init__(

@@ -7,14 +7,14 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vsgym.envs
-from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_CONTROL_ID
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, ZOOM_ENV_IDS
 from vsgym.envs.policies import AnalyticPolicy
 from vsgym.envs.servo_env import env_parts
 
 FAST = {"control": "kinematic"}
 
 
-@pytest.fixture(params=SERVO_ENV_IDS + (RESIDUAL_ENV_ID,))  # ZoomControl: test_zoom_control.py
+@pytest.fixture(params=SERVO_ENV_IDS + (RESIDUAL_ENV_ID,))  # zoom ids: test_zoom_*.py
 def env_id(request):
     return request.param
 
@@ -33,12 +33,13 @@ def test_ids_end_their_episodes_at_their_own_horizon():
         "vsgym/PinholeTrackServo-v0",
     }
     assert set(SERVO_ENV_IDS) == servo
-    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID, ZOOM_CONTROL_ID)
+    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + ZOOM_ENV_IDS
     for eid in ENV_IDS:  # no registered time limit that could disagree with the horizon
         assert gym.spec(eid).max_episode_steps is None
     for eid in SERVO_ENV_IDS + (RESIDUAL_ENV_ID,):
         assert env_parts(eid)[1].horizon == vsgym.envs.MAX_EPISODE_STEPS
-    assert env_parts(ZOOM_CONTROL_ID)[1].horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
+    for eid in ZOOM_ENV_IDS:
+        assert env_parts(eid)[1].horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
 
 
 def test_a_static_servo_episode_is_truncated_at_its_horizon():

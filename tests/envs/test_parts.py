@@ -10,7 +10,14 @@ import pybullet as p
 import pytest
 
 import vsgym.envs
-from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, SERVO_ENV_IDS, TRACK_ENV_ID, ZOOM_CONTROL_ID
+from vsgym.envs import (
+    ENV_IDS,
+    RESIDUAL_ENV_ID,
+    SERVO_ENV_IDS,
+    TRACK_ENV_ID,
+    ZOOM_CONTROL_ID,
+    ZOOM_TRACK_ID,
+)
 from vsgym.envs.layout import ObservationLayout, scaled_pixels
 from vsgym.envs.policies import AnalyticPolicy
 from vsgym.envs.sensor import SensorConfig
@@ -44,7 +51,7 @@ def test_servo_layout_round_trip(env_id, obs_mode):
     env.close()
 
 
-@pytest.mark.parametrize("env_id", [RESIDUAL_ENV_ID, ZOOM_CONTROL_ID])
+@pytest.mark.parametrize("env_id", [RESIDUAL_ENV_ID, ZOOM_CONTROL_ID, ZOOM_TRACK_ID])
 def test_other_layouts_round_trip(env_id):
     env = gym.make(env_id, detection="fast") if env_id == ZOOM_CONTROL_ID else gym.make(env_id)
     obs, _ = env.reset(seed=1)
@@ -176,7 +183,9 @@ def test_deepcopy_has_its_own_client():
     env.close()
 
 
-@pytest.mark.parametrize("env_id", [RESIDUAL_ENV_ID, ZOOM_CONTROL_ID, "vsgym/ZoomServo-v0"])
+@pytest.mark.parametrize(
+    "env_id", [RESIDUAL_ENV_ID, ZOOM_CONTROL_ID, ZOOM_TRACK_ID, "vsgym/ZoomServo-v0"]
+)
 def test_pickled_env_resets_like_the_original(env_id):
     kwargs = {"detection": "fast"} if env_id == ZOOM_CONTROL_ID else {}
     env = gym.make(env_id, **kwargs)

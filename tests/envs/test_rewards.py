@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import vsgym.envs  # noqa: F401
-from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, ZOOM_CONTROL_ID
+from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, ZOOM_ENV_IDS
 from vsgym.envs.task import failure_cost, progress_potential, servo_reward
 
 QUIT_KWARGS = {RESIDUAL_ENV_ID: {"base": "none", "residual_scale": 1.0}}
@@ -28,7 +28,7 @@ def _episode(env, seed, action):
     return total, info, steps
 
 
-@pytest.mark.parametrize("env_id", [e for e in ENV_IDS if e != ZOOM_CONTROL_ID])
+@pytest.mark.parametrize("env_id", [e for e in ENV_IDS if e not in ZOOM_ENV_IDS])
 @pytest.mark.parametrize("seed", [0, 3])
 def test_quitting_scores_below_holding_still(env_id, seed):
     env = gym.make(env_id, control="kinematic", **QUIT_KWARGS.get(env_id, {}))
@@ -44,9 +44,10 @@ def test_quitting_scores_below_holding_still(env_id, seed):
     env.close()
 
 
-def test_a_zoom_control_joint_limit_scores_below_holding_the_zoom():
+@pytest.mark.parametrize("env_id", ZOOM_ENV_IDS)
+def test_a_zoom_control_joint_limit_scores_below_holding_the_zoom(env_id):
     # the agent only zooms, so a failure (a joint limit) is forced on a real state
-    env = gym.make(ZOOM_CONTROL_ID, detection="fast")
+    env = gym.make(env_id, detection="fast")
     hold_return, _, steps = _episode(env, 4, np.zeros(1))
     assert steps == env.unwrapped.horizon
     env.reset(seed=4)

@@ -214,10 +214,34 @@ def test_rules_on_zoom_track_are_deterministic_and_read_the_observation_only(nam
 
 
 def test_every_zoom_id_is_a_zoom_env():
-    assert ZOOM_ENV_IDS == (ZOOM_CONTROL_ID, ZOOM_TRACK_ID)
+    from vsgym.commands.zoom_study import ZOOM_ENV_IDS as STUDY_IDS
+
+    assert ZOOM_ENV_IDS == (ZOOM_CONTROL_ID, ZOOM_TRACK_ID) == STUDY_IDS
     for env_id in ZOOM_ENV_IDS:
         sensor, task = env_parts(env_id)
         assert sensor.zoom and task.horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
     sensor, task = env_parts(ZOOM_TRACK_ID)
     assert sensor.exposure > 0 and sensor.features == "raster" and task.speed > 0
     assert env_parts(ZOOM_TRACK_ID, detection="rendered")[0].features == "detected"
+
+
+def test_the_zoom_study_tunes_and_compares_rules_on_zoom_track(tmp_path):
+    import json
+
+    from vsgym.cli import main
+
+    rules = tmp_path / "rules.json"
+    argv = ["study", "zoom", "--env", ZOOM_TRACK_ID, "--policies", "zoom-to"]
+    tune = ["--tune", "--candidates", "2", "--tune-episodes", "1", "--json", str(rules)]
+    assert main(argv + tune) == 0
+    doc = json.loads(rules.read_text())
+    assert doc["env"] == ZOOM_TRACK_ID and doc["rules"]["zoom-to"]["env_id"] == ZOOM_TRACK_ID
+    out = tmp_path / "study.json"
+    study = ["--episodes", "1", "--zoom-to", "900", "--tuned", str(rules)]
+    assert main(argv + study + ["--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["env"] == ZOOM_TRACK_ID
+    assert [r["label"] for r in result["rows"]] == ["zoom-to (tuned)", "zoom to f=900"]
+    with pytest.raises(SystemExit) as exc:  # rules tuned on ZoomTrack, refused on ZoomControl
+        main(["study", "zoom", "--policies", "zoom-to", "--episodes", "1", "--tuned", str(rules)])
+    assert exc.value.code == 2

@@ -1,7 +1,9 @@
 """``vsgym study zoom``: fixed zoom, zoom rules and the learned agent compared.
 
-Every policy runs on ``vsgym/ZoomControl-v0`` (rendered images, detected features) over
-the same held-out seeds; each row is also one ``vsgym evaluate`` command.
+Every policy runs on ``vsgym/ZoomControl-v0`` (rendered images, detected features), or
+the id of ``--env`` (``vsgym/ZoomTrack-v0``: a moving target, motion blur, per-episode
+target size and distance, the fast detection path), over the same held-out seeds; each
+row is also one ``vsgym evaluate`` command.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from vsgym.commands._preflight import check_env_policy, check_outputs
 from vsgym.parallel import add_backend_args, backend_options
 
 ENV_ID = "vsgym/ZoomControl-v0"
+ZOOM_ENV_IDS = ("vsgym/ZoomControl-v0", "vsgym/ZoomTrack-v0")
+"""``vsgym.envs.ZOOM_ENV_IDS``, written out (as ``DEFAULT_POLICIES``; a test keeps them equal)."""
 TEST_SEED = 20_000
 DEFAULT_POLICIES = (
     "fixed-zoom",
@@ -67,6 +71,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "success rate (95 % Wilson interval), median final translation and rotation error "
         "(95 % bootstrap interval), mean detection error, steps to reach the tolerance. "
         "Needs the [envs,train] extras.",
+    )
+    p.add_argument(
+        "--env",
+        choices=ZOOM_ENV_IDS,
+        default=ENV_ID,
+        help=f"the zoom env (default {ENV_ID}; the tuned rules shipped are for it)",
     )
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=TEST_SEED, help="first episode seed")
@@ -126,11 +136,12 @@ def _tune(args: argparse.Namespace, names: list[str]) -> int:
         raise ValueError(f"--tune needs a rule among {', '.join(SEARCH_SPACES)} in --policies")
     if args.json is None:
         raise ValueError("--tune writes the tuned parameters to --json: give a path")
-    doc: dict = {"command": "vsgym " + " ".join(sys.argv[1:]), "rules": {}}
+    doc: dict = {"command": "vsgym " + " ".join(sys.argv[1:]), "env": args.env, "rules": {}}
     t0 = time.perf_counter()
     for name in rules:
         result = tune_rule(
             name,
+            env_id=args.env,
             candidates=args.candidates,
             episodes=args.tune_episodes,
             seed=args.tune_seed,
@@ -172,13 +183,18 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.tune:
         return _tune(args, names)
-    tuned_path = args.tuned or shipped_rules()
+    env_id = args.env
+    # the shipped tuned rules were tuned on vsgym/ZoomControl-v0 only
+    tuned_path = args.tuned or (shipped_rules() if env_id == ENV_ID else None)
     tuned = {}
     if tuned_path:
         try:
-            tuned = json.loads(Path(tuned_path).read_text(encoding="utf-8"))["rules"]
+            tuned_doc = json.loads(Path(tuned_path).read_text(encoding="utf-8"))
+            tuned = tuned_doc["rules"]
+            if tuned_doc.get("env", ENV_ID) != env_id:
+                raise ValueError(f"tuned on {tuned_doc.get('env')}, not on {env_id}")
             for name, rule in tuned.items():
-                make_policy(name, ENV_ID, policy_kwargs=rule["params"])  # fails before work
+                make_policy(name, env_id, policy_kwargs=rule["params"])  # fails before work
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(
                 f"--tuned {tuned_path}: not a `vsgym study zoom --tune` file ({exc})"
@@ -202,20 +218,20 @@ def run(args: argparse.Namespace) -> int:
     from vsgym.envs.servo_env import env_parts
 
     if "zoom-agent" in names:  # the model loads and fits the env before any episode
-        check_env_policy(ENV_ID, {}, make_policy("zoom-agent", ENV_ID, model=args.model))
-    _, task = env_parts(ENV_ID)  # the task's tolerances, no PyBullet client
+        check_env_policy(env_id, {}, make_policy("zoom-agent", env_id, model=args.model))
+    _, task = env_parts(env_id)  # the task's tolerances, no PyBullet client
     tolerance = (task.success_translation, float(np.rad2deg(task.success_rotation)))
     rows, focal_traces = [], {}
     rng = np.random.default_rng(0)  # bootstrap resampling only
     for label, name, kwargs, policy_kwargs in cases:
         policy = make_policy(
             name,
-            ENV_ID,
+            env_id,
             model=args.model if name == "zoom-agent" else None,
             policy_kwargs=policy_kwargs,
         )
         result = evaluate_policy(
-            ENV_ID,
+            env_id,
             policy,
             args.episodes,
             seed=args.seed,
@@ -251,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{v['this_only']:3d}, p = {v['mcnemar_p']:.2g}"
             )
     doc = {
-        "env": ENV_ID,
+        "env": env_id,
         "tuned_rules": None if tuned_path is None else str(tuned_path),
         "tuning_budget_episodes": tuning,
         "episodes": args.episodes,
