@@ -8,6 +8,11 @@ the image. Pixel quantization and border truncation are the rendered image's; li
 the rasterizer's polygonal discs and occlusions between discs are left out. A test
 checks that the centroid errors of both paths have the same statistics across apparent
 sizes. Pure numpy.
+
+With motion blur (``SensorConfig.exposure`` > 0), ``blurred_raster_image`` draws the
+discs at each sub-frame of the exposure and averages them into an RGB image (the
+palette at the rendered discs' brightness on the rendered white background), and
+``detect_blurred_discs`` runs the colour detector of the rendered path on it.
 """
 
 from __future__ import annotations
