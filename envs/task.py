@@ -69,6 +69,9 @@ SUCCESS_REWARD = 10.0
 """Reward of a success."""
 MAX_FEATURE_ERROR = 2.0
 """The largest feature error (``feature_error`` with no point in view)."""
+TARGET_SCALE_LEVELS = 9
+"""A per-episode target scale is one of this many evenly spaced values of its range: the
+world builds one body per size and keeps it (PyBullet never frees a body's shapes)."""
 
 
 @dataclass(frozen=True)
@@ -299,8 +302,9 @@ class ServoTask:
             counts the steps left to it).
         start_rotation: largest start rotation (tilt about x, tilt about y, roll about
             the optical axis), deg, times ``difficulty``.
-        target_scale_range: (lo, hi): the target's scale (points and discs) drawn
-            uniformly per episode from the env's generator (None: ``target_scale``).
+        target_scale_range: (lo, hi): the target's scale (points and discs) drawn per
+            episode from the env's generator, uniformly among ``TARGET_SCALE_LEVELS``
+            evenly spaced values from lo to hi (None: ``target_scale``).
         goal_distance_range: (lo, hi), m: the mean depth of the points at the goal drawn
             uniformly per episode (None: that of the scaled set, 0.295 m for malis7 at
             0.3); the camera's goal pose stays, the target moves along its axis.
@@ -391,7 +395,9 @@ class ServoTask:
             return False
         scale = self.target_scale
         if self.target_scale_range is not None:
-            scale = float(rng.uniform(*self.target_scale_range))
+            lo, hi = self.target_scale_range
+            level = int(rng.integers(TARGET_SCALE_LEVELS))
+            scale = lo + (hi - lo) * level / (TARGET_SCALE_LEVELS - 1)
         distance = None
         if self.goal_distance_range is not None:
             distance = float(rng.uniform(*self.goal_distance_range))

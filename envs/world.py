@@ -2,7 +2,8 @@
 
 ``World`` is the only owner of a PyBullet client in the suite; every other piece takes
 its ``client_id``. Bodies are created once (the arm when the world opens, the target
-when it is first set) and moved on reset, never re-loaded.
+when it is first set) and moved on reset, never re-loaded; a target of another size (a
+task that draws one per episode) is built once and parked out of view while unused.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ def _pose_to_pybullet(T: Pose) -> tuple[list[float], list[float]]:
     return list(T[:3, 3]), list(Rotation.from_matrix(T[:3, :3]).as_quat())
 
 
+_PARKING = [0.0, 0.0, 1.0e4]
+"""Where targets not in use wait: 10 km above the scene, beyond every far plane."""
 _DISC_SEGMENTS = 96
 DISC_THICKNESS = 1e-3
 """Thickness of the target's discs, metres (their visible face is half of it nearer)."""
@@ -101,6 +104,8 @@ class World:
         self._finalizer = weakref.finalize(self, _disconnect, self.client_id)
         self.bodies: dict[str, int] = {}
         self._target_key: tuple | None = None
+        # target bodies built earlier, out of view: key -> (body, link colours)
+        self._parked: dict[tuple, tuple[int, list]] = {}
         self.target: Target | None = None
         self.target_pose: Pose = np.eye(4)
         self.disc_radius = 0.0
@@ -124,8 +129,18 @@ class World:
         """
         key = (target.name, target.points.tobytes(), disc_radius, board)
         if key != self._target_key:
-            self._remove_target()
-            self._build_target(target, disc_radius, board)
+            # the last target is parked, not removed: PyBullet never frees the visual shapes
+            # of a removed body, so a target changing every episode would leak memory
+            self._park_target()
+            parked = self._parked.pop(key, None)
+            if parked is None:
+                self._build_target(target, disc_radius, board)
+            else:
+                self.bodies["target"] = parked[0]
+                for link, rgba in parked[1]:
+                    p.changeVisualShape(
+                        parked[0], link, rgbaColor=rgba, physicsClientId=self.client_id
+                    )
             self._target_key = key
         self.target, self.disc_radius = target, disc_radius
         self.move_target(T_wt)
@@ -140,9 +155,19 @@ class World:
             self.bodies["target"], pos, quat, physicsClientId=self.client_id
         )
 
-    def _remove_target(self) -> None:
+    def _park_target(self) -> None:
+        """Keep the target body for its key's return, out of view and transparent.
+
+        TinyRenderer draws every body, even out of view, but skips transparent shapes:
+        a parked target costs no rendering. Its link colours are kept for its return.
+        """
         if "target" in self.bodies:
-            p.removeBody(self.bodies.pop("target"), physicsClientId=self.client_id)
+            c, body = self.client_id, self.bodies.pop("target")
+            p.resetBasePositionAndOrientation(body, _PARKING, [0, 0, 0, 1], physicsClientId=c)
+            colours = [(s[1], list(s[7])) for s in p.getVisualShapeData(body, physicsClientId=c)]
+            for link, rgba in colours:
+                p.changeVisualShape(body, link, rgbaColor=rgba[:3] + [0.0], physicsClientId=c)
+            self._parked[self._target_key] = (body, colours)
 
     def _build_target(self, target: Target, radius: float, board: bool) -> None:
         c = self.client_id
@@ -214,3 +239,4 @@ class World:
             self._finalizer()  # runs _disconnect once, then never again
             self.client_id = -1
             self.bodies.clear()
+            self._parked.clear()

@@ -138,6 +138,27 @@ def test_target_size_and_distance_are_drawn_per_episode_seeded_and_reproducible(
         env_parts(ZOOM_CONTROL_ID, target_turn_time=1.0)
 
 
+def test_a_target_size_is_built_once_and_parked_out_of_the_images():
+    import pybullet as p
+
+    from vsgym.envs.task import TARGET_SCALE_LEVELS
+
+    env = gym.make(ZOOM_TRACK_ID, detection="rendered")
+    u = env.unwrapped
+    env.reset(seed=0)
+    first = u.sensor.render(u.camera_pose)
+    scales = set()
+    for seed in range(1, 40):
+        env.reset(seed=seed)
+        scales.add(round(u.disc_radius, 9))
+    assert len(scales) == TARGET_SCALE_LEVELS  # one of the evenly spaced sizes each time
+    # the arm, the episode's target and the parked ones (at most one per size)
+    assert p.getNumBodies(physicsClientId=u.world.client_id) <= 2 + TARGET_SCALE_LEVELS
+    env.reset(seed=0)  # its target comes back, colours and all; the others stay unseen
+    np.testing.assert_array_equal(u.sensor.render(u.camera_pose), first)
+    env.close()
+
+
 def test_the_moving_target_stays_reachable_and_in_the_workspace_over_long_episodes():
     env = gym.make(ZOOM_TRACK_ID)
     u = env.unwrapped
