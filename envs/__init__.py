@@ -77,11 +77,13 @@ register(id=ZOOM_CONTROL_ID, entry_point="vsgym.envs.zoom_control:ZoomControlEnv
 ZOOM_TRACK_ID = "vsgym/ZoomTrack-v0"
 ZOOM_TRACK_KWARGS = {
     "detection": "fast",
-    "target_speed": 0.02,
+    "target_speed": 0.03,
+    "target_acceleration": 0.15,
+    "target_turn_time": 1.5,
     "exposure": 1.0 / 30.0,
     "target_scale_range": (0.2, 0.4),
-    "goal_distance_range": (0.2, 0.45),
-    "success_translation": 0.01,
+    "goal_distance_range": (0.2, 0.5),
+    "success_translation": 0.015,
     "success_rotation": 1.0,
 }
 """The arguments that make ``vsgym/ZoomTrack-v0`` of ``ZoomControlEnv``."""

@@ -373,21 +373,24 @@ class ZoomControlEnv(ServoEnv):
     fixed rule fits every episode:
 
     - the target moves on ``MovingTargetTask``'s smooth random trajectory (speed at most
-      ``target_speed`` = 0.02 m/s, acceleration at most ``target_acceleration``, a new
-      heading on average every ``target_turn_time`` s, within 8 cm of its start) and the
-      goal moves with it (``ZoomTrackTask``); the invariant controller tracks it with a
-      lag, which a narrow field of view turns into lost points;
+      ``target_speed`` = 3 cm/s, acceleration at most ``target_acceleration`` = 15
+      cm/s^2, a new heading on average every ``target_turn_time`` = 1.5 s, within 8 cm
+      of its start) and the goal moves with it (``ZoomTrackTask``); the invariant
+      controller tracks it with a lag of about v / gain (up to 1.5 cm), which swings
+      with every turn of the target and which a narrow field of view turns into lost
+      points;
     - each image integrates the motion over ``exposure`` = 1/30 s (a whole control
       period; ``SensorConfig.exposure``): the raster discs are drawn at sub-frames about
       a pixel of image motion apart and averaged, then detected, so a disc moving fast
       in the image (a fast zoom, a fast transient, a long focal) is smeared, its centroid
       lags, and a disc smeared over more than about 1.6 times its size is not detected;
     - per episode, drawn from the env's generator at reset: the target's scale uniform
-      in ``target_scale_range`` (0.2-0.4: discs of 2-4 mm radius on a target 2.4-4.8 cm
-      wide) and its mean depth at the goal in ``goal_distance_range`` (0.2-0.45 m): the
-      focal at which the target fills the image varies 4.5-fold between episodes;
-    - success within 1 cm and 1 deg of the moving goal at the horizon (the tracking lag
-      of the invariant controller at gain 2 is up to 1 cm), every point detected then.
+      among 9 values of ``target_scale_range`` (0.2-0.4: discs of 2-4 mm radius on a
+      target 2.4-4.8 cm wide) and its mean depth at the goal uniform in
+      ``goal_distance_range`` (0.2-0.5 m): the focal at which the target fills the
+      image varies 5-fold between episodes;
+    - success within 1.5 cm and 1 deg of the moving goal at the horizon (the lag
+      included), every point detected then.
 
     Features on the fast detection path (the raster discs, blurred); ``detection=
     "rendered"`` renders and averages the sub-frames in PyBullet instead (about K times
