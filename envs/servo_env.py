@@ -42,6 +42,7 @@ from vsgym.envs.task import (
     ServoTask,
     StepState,
     feature_error,
+    target_motion,
 )
 from vsgym.envs.world import World
 from vsgym.geometry import pose_error
@@ -103,20 +104,10 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         horizon=a["horizon"],
         start_rotation=a["start_rotation"],
     )
-    if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
-        task: ServoTask = MovingTargetTask(
-            target=a["target"],
-            speed=a["target_speed"],
-            acceleration=a["target_acceleration"],
-            turn_time=a["target_turn_time"],
-            **task_kwargs,
-        )
+    motion = target_motion(a)
+    if motion is not None:
+        task: ServoTask = MovingTargetTask(target=a["target"], **motion, **task_kwargs)
     else:
-        # a static target has no trajectory: its settings would be ignored, refuse them
-        moving = {"target_acceleration": 0.05, "target_turn_time": 2.0}
-        for name, default in moving.items():
-            if a[name] != default:
-                raise ValueError(f"{name}={a[name]!r} needs a moving target (target_speed > 0)")
         task = ServoTask(a["target"], **task_kwargs)
     return sensor, task
 

@@ -51,6 +51,7 @@ __all__ = [
     "progress_potential",
     "LOOK_DOWN",
     "vertex_depth_errors",
+    "target_motion",
 ]
 
 LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -623,6 +624,28 @@ class MovingTargetTask(ServoTask):
     def start_info(self, state: StepState) -> dict[str, Any]:
         """The target's offset and speed at reset (zero)."""
         return {"target_offset_m": self.offset.copy(), "target_speed": 0.0}
+
+
+_STATIC_DEFAULTS = {"target_acceleration": 0.05, "target_turn_time": 2.0}
+
+
+def target_motion(args: dict[str, Any]) -> dict[str, float] | None:
+    """``MovingTargetTask``'s arguments from an env's ``target_*`` ones; None: a static target.
+
+    Raises:
+        ValueError: a negative ``target_speed``, or trajectory settings for a static target
+            (they would be ignored).
+    """
+    if finite_scalar("target_speed", args["target_speed"], nonneg=True) > 0:
+        return {
+            "speed": args["target_speed"],
+            "acceleration": args["target_acceleration"],
+            "turn_time": args["target_turn_time"],
+        }
+    for name, default in _STATIC_DEFAULTS.items():
+        if args[name] != default:
+            raise ValueError(f"{name}={args[name]!r} needs a moving target (target_speed > 0)")
+    return None
 
 
 def _range(name: str, value) -> tuple[float, float] | None:

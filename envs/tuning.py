@@ -150,9 +150,7 @@ def tune_rule(
     env_kwargs = {"detection": "fast", **(env_kwargs or {})}
     rng = np.random.default_rng([seed, sorted(SEARCH_SPACES).index(name)])
     params = [{}] + [sample_params(name, rng) for _ in range(candidates - 1)]
-    tasks = [
-        TuneTask(name, i, p, episodes, seed, env_kwargs, env_id) for i, p in enumerate(params)
-    ]
+    tasks = [TuneTask(name, i, p, episodes, seed, env_kwargs, env_id) for i, p in enumerate(params)]
     results = runner(evaluate_candidate, tasks)
     best = max(results, key=lambda r: (r["success_rate"], -r["median_translation_error_mm"]))
     return {

@@ -28,6 +28,7 @@ from vsgym.envs.task import (
     ServoTask,
     StepState,
     feature_error,
+    target_motion,
 )
 from vsgym.geometry import pose_error
 
@@ -292,19 +293,8 @@ def _zoom_parts(a: dict[str, Any]) -> tuple[SensorConfig, ZoomTask]:
         target_scale_range=a["target_scale_range"],
         goal_distance_range=a["goal_distance_range"],
     )
-    if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
-        task: ZoomTask = ZoomTrackTask(
-            speed=a["target_speed"],
-            acceleration=a["target_acceleration"],
-            turn_time=a["target_turn_time"],
-            **task_kwargs,
-        )
-    else:
-        # a static target has no trajectory: its settings would be ignored, refuse them
-        for name, default in {"target_acceleration": 0.05, "target_turn_time": 2.0}.items():
-            if a[name] != default:
-                raise ValueError(f"{name}={a[name]!r} needs a moving target (target_speed > 0)")
-        task = ZoomTask(**task_kwargs)
+    motion = target_motion(a)
+    task = ZoomTask(**task_kwargs) if motion is None else ZoomTrackTask(**motion, **task_kwargs)
     return sensor, task
 
 
