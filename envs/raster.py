@@ -193,9 +193,10 @@ def detect_blurred_discs(
 ) -> Detection:
     """``detect_blobs`` on ``blurred_raster_image``: the raster path with motion blur.
 
-    The colour detector thresholds saturation and chroma, so a pixel that a disc covers
-    for less than about half the exposure (on the white background) is not that disc's:
-    a disc smeared over more than twice its diameter fades out.
+    The colour detector thresholds saturation, so a pixel that a disc covers for less
+    than about 60 % of the exposure (its colour at ``RASTER_SHADE`` on white) is not that
+    disc's: a disc smeared over about 1.5 times its diameter fades out (measured: a 12 px
+    disc is found after 16 px of motion, lost after 18).
     """
     from vsgym.envs.detect import detect_blobs
 

@@ -373,7 +373,7 @@ class ZoomControlEnv(ServoEnv):
       period; ``SensorConfig.exposure``): the raster discs are drawn at sub-frames about
       a pixel of image motion apart and averaged, then detected, so a disc moving fast
       in the image (a fast zoom, a fast transient, a long focal) is smeared, its centroid
-      lags, and a disc smeared over more than about 1.6 times its size is not detected;
+      lags, and a disc smeared over about 1.5 times its diameter is not detected;
     - per episode, drawn from the env's generator at reset: the target's scale uniform
       among 9 values of ``target_scale_range`` (0.2-0.4: discs of 2-4 mm radius on a
       target 2.4-4.8 cm wide) and its mean depth at the goal uniform in
