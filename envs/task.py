@@ -12,7 +12,9 @@ A task is what an episode asks of the camera, independent of how the camera meas
   speed and acceleration, occasional direction changes, seeded); the camera must track
   the goal, which moves with the target.
 
-``advance(dt, world)`` is the hook through which a task changes the scene between two
+``draw_episode(rng, world)`` draws a task's per-episode target size and distance
+(``target_scale_range``, ``goal_distance_range``; nothing without them) before the start
+pose. ``advance(dt, world)`` is the hook through which a task changes the scene between two
 measurements: a new task (a varying true system, a new reward) is a subclass, never a
 copy of the env's step loop.
 
