@@ -43,6 +43,7 @@ from vsgym.envs.task import (
     ServoTask,
     StepState,
     feature_error,
+    target_motion,
 )
 from vsgym.envs.world import World
 from vsgym.geometry import pose_error
@@ -110,20 +111,10 @@ def _servo_parts(a: dict[str, Any]) -> tuple[SensorConfig, ServoTask]:
         horizon=a["horizon"],
         start_rotation=a["start_rotation"],
     )
-    if finite_scalar("target_speed", a["target_speed"], nonneg=True) > 0:
-        task: ServoTask = MovingTargetTask(
-            target=a["target"],
-            speed=a["target_speed"],
-            acceleration=a["target_acceleration"],
-            turn_time=a["target_turn_time"],
-            **task_kwargs,
-        )
+    motion = target_motion(a)
+    if motion is not None:
+        task: ServoTask = MovingTargetTask(target=a["target"], **motion, **task_kwargs)
     else:
-        # a static target has no trajectory: its settings would be ignored, refuse them
-        moving = {"target_acceleration": 0.05, "target_turn_time": 2.0}
-        for name, default in moving.items():
-            if a[name] != default:
-                raise ValueError(f"{name}={a[name]!r} needs a moving target (target_speed > 0)")
         task = ServoTask(a["target"], **task_kwargs)
     return sensor, task
 
@@ -493,6 +484,8 @@ class ServoEnv(gym.Env, EzPickle):
         fixed = self._checked_options(options)
         super().reset(seed=seed)
         rng, task, sensor = self.np_random, self.task, self.sensor
+        if task.draw_episode(rng, self.world):  # a new target size or distance
+            self._uv_goal = None
         task.reset(self.world)
         true_system = self.plant.draw(rng, self)  # None: the nominal system, no draw
         sensor.reset()
@@ -527,6 +520,7 @@ class ServoEnv(gym.Env, EzPickle):
             raise ValueError("call reset() before step(): this env has no episode yet")
         a = self._checked_action(action)
         twist, rate = self.actuator.command(a, self)
+        self.sensor.open_shutter(self._T_wc, self.robot.dt)  # the motion blur's start
         self.robot.apply_twist(twist, self._T_wc)
         if rate is not None:
             self.sensor.zoom(rate, self.robot.dt)

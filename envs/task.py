@@ -12,7 +12,9 @@ A task is what an episode asks of the camera, independent of how the camera meas
   speed and acceleration, occasional direction changes, seeded); the camera must track
   the goal, which moves with the target.
 
-``advance(dt, world)`` is the hook through which a task changes the scene between two
+``draw_episode(rng, world)`` draws a task's per-episode target size and distance
+(``target_scale_range``, ``goal_distance_range``; nothing without them) before the start
+pose. ``advance(dt, world)`` is the hook through which a task changes the scene between two
 measurements: a new task (a varying true system, a new reward) is a subclass, never a
 copy of the env's step loop.
 
@@ -51,6 +53,7 @@ __all__ = [
     "progress_potential",
     "LOOK_DOWN",
     "vertex_depth_errors",
+    "target_motion",
 ]
 
 LOOK_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -69,6 +72,9 @@ SUCCESS_REWARD = 10.0
 """Reward of a success."""
 MAX_FEATURE_ERROR = 2.0
 """The largest feature error (``feature_error`` with no point in view)."""
+TARGET_SCALE_LEVELS = 9
+"""A per-episode target scale is one of this many evenly spaced values of its range: the
+world builds one body per size and keeps it (PyBullet never frees a body's shapes)."""
 
 
 @dataclass(frozen=True)
@@ -329,6 +335,12 @@ class ServoTask:
             counts the steps left to it).
         start_rotation: largest start rotation (tilt about x, tilt about y, roll about
             the optical axis), deg, times ``difficulty``.
+        target_scale_range: (lo, hi): the target's scale (points and discs) drawn per
+            episode from the env's generator, uniformly among ``TARGET_SCALE_LEVELS``
+            evenly spaced values from lo to hi (None: ``target_scale``).
+        goal_distance_range: (lo, hi), m: the mean depth of the points at the goal drawn
+            uniformly per episode (None: that of the scaled set, 0.295 m for malis7 at
+            0.3); the camera's goal pose stays, the target moves along its axis.
     """
 
     def __init__(
@@ -345,6 +357,8 @@ class ServoTask:
         reference: str = "measured",
         horizon: int = 300,
         start_rotation: tuple[float, float, float] = (10.0, 10.0, 30.0),
+        target_scale_range: tuple[float, float] | None = None,
+        goal_distance_range: tuple[float, float] | None = None,
     ) -> None:
         choice("target", target, TARGET_NAMES)
         self.reference = choice("reference", reference, ("measured", "exact"))
@@ -366,18 +380,63 @@ class ServoTask:
                 f"start_rotation must be three non-negative angles (deg), got {start_rotation!r}"
             )
         self.start_rotation = np.deg2rad(rot)
-        base = get_target(target)
-        s = finite_scalar("target_scale", target_scale, positive=True)
-        desired = base.desired_pose.copy()
-        desired[:3, 3] *= s
-        self.target = Target(base.name, base.points * s, desired, base.source)
-        self.T_wc_goal0 = make_pose(LOOK_DOWN, list(GOAL_POSITION))
-        self.T_wt0 = self.T_wc_goal0 @ invert(self.target.desired_pose)
-        self.disc_radius = (
+        self.target_scale = finite_scalar("target_scale", target_scale, positive=True)
+        self._base = get_target(target)
+        # the radius at ``target_scale``; a per-episode scale scales it with the points
+        self._disc_radius = (
             finite_scalar("disc_radius", disc_radius, positive=True)
             if disc_radius is not None
-            else (0.025 if target != "malis7" else 0.006) * s / 0.3
+            else (0.025 if target != "malis7" else 0.006) * self.target_scale / 0.3
         )
+        self.target_scale_range = _range("target_scale_range", target_scale_range)
+        self.goal_distance_range = _range("goal_distance_range", goal_distance_range)
+        self.T_wc_goal0 = make_pose(LOOK_DOWN, list(GOAL_POSITION))
+        self._set_geometry(self.target_scale, None)
+
+    def _set_geometry(self, scale: float, distance: float | None) -> None:
+        """The target at ``scale`` (points and discs), ``distance`` m in front of the goal.
+
+        ``distance``: mean depth of the points in the goal camera (None: the papers' set
+        scaled, as at ``target_scale``); the camera's goal pose never changes, the target
+        is placed in front of it.
+        """
+        base = self._base
+        desired = base.desired_pose.copy()
+        desired[:3, 3] *= scale
+        points = base.points * scale
+        if distance is not None:  # move the camera back along its axis (target frame z)
+            desired[2, 3] = float(np.mean(points[:, 2])) - distance
+        self.target = Target(base.name, points, desired, base.source)
+        self.T_wt0 = self.T_wc_goal0 @ invert(self.target.desired_pose)
+        # (the default scale keeps the radius exactly: x * s / s may differ from x)
+        r = self._disc_radius
+        self.disc_radius = r if scale == self.target_scale else r * scale / self.target_scale
+
+    @property
+    def goal_distance(self) -> float:
+        """Mean depth of the target points in the goal camera now, m."""
+        X = transform_points(invert(self.target.desired_pose), self.target.points)
+        return float(np.mean(X[:, 2]))
+
+    def draw_episode(self, rng: np.random.Generator, world: World) -> bool:
+        """Draw the episode's target size and distance (``*_range``) and place the target.
+
+        Draws nothing (and keeps the generator's stream) without a range. Returns whether
+        the target changed, i.e. whether the reference image must be taken again.
+        """
+        if self.target_scale_range is None and self.goal_distance_range is None:
+            return False
+        scale = self.target_scale
+        if self.target_scale_range is not None:
+            lo, hi = self.target_scale_range
+            level = int(rng.integers(TARGET_SCALE_LEVELS))
+            scale = lo + (hi - lo) * level / (TARGET_SCALE_LEVELS - 1)
+        distance = None
+        if self.goal_distance_range is not None:
+            distance = float(rng.uniform(*self.goal_distance_range))
+        self._set_geometry(scale, distance)
+        self.place(world)
+        return True
 
     @property
     def n_points(self) -> int:
@@ -601,6 +660,43 @@ class MovingTargetTask(ServoTask):
     def start_info(self, state: StepState) -> dict[str, Any]:
         """The target's offset and speed at reset (zero)."""
         return {"target_offset_m": self.offset.copy(), "target_speed": 0.0}
+
+
+_STATIC_DEFAULTS = {"target_acceleration": 0.05, "target_turn_time": 2.0}
+
+
+def target_motion(args: dict[str, Any]) -> dict[str, float] | None:
+    """``MovingTargetTask``'s arguments from an env's ``target_*`` ones; None: a static target.
+
+    Raises:
+        ValueError: a negative ``target_speed``, or trajectory settings for a static target
+            (they would be ignored).
+    """
+    if finite_scalar("target_speed", args["target_speed"], nonneg=True) > 0:
+        return {
+            "speed": args["target_speed"],
+            "acceleration": args["target_acceleration"],
+            "turn_time": args["target_turn_time"],
+        }
+    for name, default in _STATIC_DEFAULTS.items():
+        if args[name] != default:
+            raise ValueError(f"{name}={args[name]!r} needs a moving target (target_speed > 0)")
+    return None
+
+
+def _range(name: str, value) -> tuple[float, float] | None:
+    """A (lo, hi) range of positive floats with lo <= hi, or None."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"{name} must be a (lo, hi) pair of numbers or None, got {value!r}"
+        ) from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ValueError(f"{name} must satisfy 0 < lo <= hi (finite), got {value!r}")
+    return lo, hi
 
 
 def vertex_depth_errors(rng: np.random.Generator, depth_error: float, n_points: int) -> np.ndarray:

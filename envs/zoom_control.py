@@ -21,7 +21,15 @@ from vsgym.controllers import IBVS, InvariantFeatures
 from vsgym.envs.layout import ObservationLayout
 from vsgym.envs.sensor import Measurement, SensorConfig
 from vsgym.envs.servo_env import ServoEnv
-from vsgym.envs.task import ErrorModel, Outcome, ServoTask, StepState, feature_error
+from vsgym.envs.task import (
+    ErrorModel,
+    MovingTargetTask,
+    Outcome,
+    ServoTask,
+    StepState,
+    feature_error,
+    target_motion,
+)
 from vsgym.geometry import pose_error
 
 __all__ = [
@@ -31,6 +39,7 @@ __all__ = [
     "ZoomControlEnv",
     "OBSERVATION_NAMES",
     "ZoomTask",
+    "ZoomTrackTask",
     "InvariantZoomAction",
     "ZoomObservation",
 ]
@@ -122,6 +131,36 @@ class ZoomTask(ServoTask):
             terms, reason, limit or at_horizon, False, (t_err, r_err), fe,
             {"detection_error_px": det_err},
         )  # fmt: skip
+
+
+class ZoomTrackTask(ZoomTask, MovingTargetTask):
+    """``ZoomTask`` with the target moving as in ``MovingTargetTask``: zoom while tracking.
+
+    The reward, success and episode end are ``ZoomTask``'s, judged against the moving
+    goal (success at the horizon: every point detected, the camera within the tolerances
+    of the goal as it is then); the trajectory is ``MovingTargetTask``'s. ``info`` adds
+    ``target_offset_m`` and ``target_speed``.
+
+    Args:
+        **kwargs: as for ``ZoomTask`` and ``MovingTargetTask`` (``speed``,
+            ``acceleration``, ``turn_time``, ``radius``).
+    """
+
+    def _motion_info(self) -> dict[str, Any]:
+        return {
+            "target_offset_m": self.offset.copy(),
+            "target_speed": float(np.linalg.norm(self.velocity)),
+        }
+
+    def start_info(self, state: StepState) -> dict[str, Any]:
+        """The detection error, the target's offset and speed at the start."""
+        return {**super().start_info(state), **self._motion_info()}
+
+    def evaluate(self, state: StepState) -> Outcome:
+        """``ZoomTask.evaluate`` against the moving goal, with the target's motion."""
+        outcome = super().evaluate(state)
+        outcome.info.update(self._motion_info())
+        return outcome
 
 
 class InvariantZoomAction:
@@ -237,12 +276,13 @@ def _zoom_parts(a: dict[str, Any]) -> tuple[SensorConfig, ZoomTask]:
         zoom=True,
         lens=(f_min, f_max, finite_scalar("max_zoom_rate", a["max_zoom_rate"], positive=True)),
         features="detected" if a["detection"] == "rendered" else "raster",
+        exposure=a["exposure"],
         initial_focal=finite_scalar(
             "initial_focal", f_min if initial is None else initial, positive=True
         ),
     )
     sensor.camera()  # checks the focal range
-    task = ZoomTask(
+    task_kwargs = dict(
         target="malis7",
         horizon=a["horizon"],
         disc_radius=a["disc_radius"],
@@ -250,7 +290,11 @@ def _zoom_parts(a: dict[str, Any]) -> tuple[SensorConfig, ZoomTask]:
         errors=ErrorModel(focal=a["focal_error"], depth=a["depth_error"]),
         success_translation=a["success_translation"],
         success_rotation=a["success_rotation"],
+        target_scale_range=a["target_scale_range"],
+        goal_distance_range=a["goal_distance_range"],
     )
+    motion = target_motion(a)
+    task = ZoomTask(**task_kwargs) if motion is None else ZoomTrackTask(**motion, **task_kwargs)
     return sensor, task
 
 
@@ -314,6 +358,35 @@ class ZoomControlEnv(ServoEnv):
     visibility and blob sizes (what the heuristic zoom law reads). ``reset`` takes the
     options of ``ServoEnv.reset`` (``{"errors": {"focal": e, "depth": ...}}``).
 
+    **Tracking** (``vsgym/ZoomTrack-v0``, where the trade-off is open): the same env with
+    a moving target, motion blur and a new target every episode, so that no focal and no
+    fixed rule fits every episode:
+
+    - the target moves on ``MovingTargetTask``'s smooth random trajectory (speed at most
+      ``target_speed`` = 3 cm/s, acceleration at most ``target_acceleration`` = 15
+      cm/s^2, a new heading on average every ``target_turn_time`` = 1.5 s, within 8 cm
+      of its start) and the goal moves with it (``ZoomTrackTask``); the invariant
+      controller tracks it with a lag of about v / gain (up to 1.5 cm), which swings
+      with every turn of the target and which a narrow field of view turns into lost
+      points;
+    - each image integrates the motion over ``exposure`` = 1/30 s (a whole control
+      period; ``SensorConfig.exposure``): the raster discs are drawn at sub-frames about
+      a pixel of image motion apart and averaged, then detected, so a disc moving fast
+      in the image (a fast zoom, a fast transient, a long focal) is smeared, its centroid
+      lags, and a disc smeared over about 1.5 times its diameter is not detected;
+    - per episode, drawn from the env's generator at reset: the target's scale uniform
+      among 9 values of ``target_scale_range`` (0.2-0.4: discs of 2-4 mm radius on a
+      target 2.4-4.8 cm wide) and its mean depth at the goal uniform in
+      ``goal_distance_range`` (0.2-0.5 m): the focal at which the target fills the
+      image varies 5-fold between episodes;
+    - success within 1.5 cm and 1 deg of the moving goal at the horizon (the lag
+      included), every point detected then.
+
+    Features on the fast detection path (the raster discs, blurred); ``detection=
+    "rendered"`` renders and averages the sub-frames in PyBullet instead (about K times
+    the cost of a rendered step). Spaces, reward terms, start and end are those above;
+    ``info`` adds ``target_offset_m`` and ``target_speed``.
+
     **Parts**: a configuration of ``ServoEnv``'s parts: a zoom ``SensorConfig`` (detected
     or raster features), ``ZoomTask`` (reward, success at the horizon, exact reference),
     ``InvariantZoomAction`` (the controller in the loop) and ``ZoomObservation``; the step
@@ -334,9 +407,16 @@ class ZoomControlEnv(ServoEnv):
             without rendering, for training; evaluate on "rendered").
         difficulty, focal_error, depth_error, control: as for ``ServoEnv``.
         success_translation, success_rotation: as for ``ServoEnv``.
+        target_speed, target_acceleration, target_turn_time: a moving target, as for
+            ``ServoEnv`` (0: static).
+        exposure: exposure time of each image, s, at most one step (0: no motion blur).
+        target_scale_range: (lo, hi) of the target's per-episode scale (None: 0.3).
+        goal_distance_range: (lo, hi) of the target's per-episode mean depth at the goal,
+            m (None: 0.295 m).
         render_mode, render_view, render_width, render_height: as for ``ServoEnv``.
 
-    Version history: v0, first release.
+    Version history: v0, first release (the moving target, motion blur and per-episode
+    target arguments added later, defaults unchanged; ``vsgym/ZoomTrack-v0`` sets them).
     """
 
     def __init__(
@@ -358,6 +438,12 @@ class ZoomControlEnv(ServoEnv):
         control: str = "kinematic",
         success_translation: float = 0.002,
         success_rotation: float = 0.5,
+        target_speed: float = 0.0,
+        target_acceleration: float = 0.05,
+        target_turn_time: float = 2.0,
+        exposure: float = 0.0,
+        target_scale_range: tuple[float, float] | None = None,
+        goal_distance_range: tuple[float, float] | None = None,
         render_mode: str | None = None,
         render_view: str = "camera",
         render_width: int | None = None,
