@@ -80,6 +80,11 @@ vsgym/ZoomControlFast-v0: &zoom
 vsgym/ZoomControl-v0:
   <<: *zoom
 
+# the moving-target zoom task (blurred raster images): the same recipe, a 30-minute budget
+vsgym/ZoomTrack-v0:
+  <<: *zoom
+  n_timesteps: 150000
+
 # residual RL on the points controller, errors wide enough to leave its stability domain
 # (the shipped model: training/models/residual-points-ppo.json records the run)
 vsgym/ResidualServoErrorGain-v0: &residual
