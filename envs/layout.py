@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from PIL import Image
 
 from vsgym._checks import choice, positive_int
 
@@ -213,14 +214,10 @@ class FeatureObservation:
         )
         if self.mode == "features":
             return feats
-        image = m.image if self.image_size is None else self.resize(m.image)
+        image = m.image if self.image_size is None else resized_image(m.image, self.image_size)
         if self.mode == "image":
             return image
         return {"features": feats, "image": image}
-
-    def resize(self, image: np.ndarray) -> np.ndarray:
-        """An RGB image resized to the observation's ``image_size``."""
-        return resized_image(image, self.image_size)
 
 
 def resized_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -229,6 +226,4 @@ def resized_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     Each output pixel is the area-weighted mean of the input pixels it covers (Pillow's
     BOX filter), so a sub-pixel motion still shows as grey levels.
     """
-    from PIL import Image
-
     return np.array(Image.fromarray(image).resize(size, Image.Resampling.BOX))  # writable
