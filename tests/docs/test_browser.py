@@ -80,6 +80,27 @@ def _screenshot(driver, name):
     return path
 
 
+def _open_and_find(driver, url, selector, tries=3, wait_s=20):
+    """The elements matching selector once the page shows them, [] if it never does.
+
+    A loaded tab is asked again (up to tries times): on a loaded CI host the browser once
+    returned from get() with a page that had none of the built page's images.
+    """
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    for _ in range(tries):
+        driver.get(url)
+        try:
+            return WebDriverWait(driver, wait_s).until(
+                lambda d: d.find_elements(By.CSS_SELECTOR, selector)
+            )
+        except TimeoutException:
+            continue
+    return []
+
+
 def test_env_page_renders_its_spec(driver, server):
     from selenium.webdriver.common.by import By
 
@@ -96,17 +117,28 @@ def test_env_page_renders_its_spec(driver, server):
     _screenshot(driver, "env-page.png")
 
 
-def test_a_reproduction_figure_renders(driver, server):
+def test_a_reproduction_figure_renders(driver, server, site):
+    from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.common.by import By
 
-    driver.get(f"{server}/reproductions/tahri2010/")
-    images = driver.find_elements(By.CSS_SELECTOR, "article img")
-    assert images, "the Tahri 2010 page shows its figures"
+    built = (site / "reproductions" / "tahri2010" / "index.html").read_text(encoding="utf-8")
+    assert "<img" in built, "the built page holds its figures"
+    images = _open_and_find(driver, f"{server}/reproductions/tahri2010/", "article img")
+    assert images, (
+        "the Tahri 2010 page shows its figures; the browser shows "
+        f"{driver.current_url!r}, title {driver.title!r}: "
+        f"{driver.find_element(By.TAG_NAME, 'body').text[:400]!r}"
+    )
     figure = images[0]
     driver.execute_script("arguments[0].scrollIntoView();", figure)
-    loaded = driver.execute_script(
-        "return arguments[0].complete && arguments[0].naturalWidth;", figure
-    )
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    # decoded within 20 s (0 until then), not only present in the page
+    decoded = "return arguments[0].complete && arguments[0].naturalWidth;"
+    try:
+        loaded = WebDriverWait(driver, 20).until(lambda d: d.execute_script(decoded, figure))
+    except TimeoutException:
+        loaded = 0
     assert loaded and loaded > 100, "the figure loaded and decoded"
     assert figure.size["width"] > 100 and figure.size["height"] > 50
     _screenshot(driver, "figure-page.png")
