@@ -228,3 +228,138 @@ def test_a_varying_plant_id_maps_with_its_training_box(tmp_path, capsys):
     assert data["training_box"] == {"x": [-0.6, 0.6], "y": [-0.4, 0.4]}
     assert len(data["depth_direction"]) == 7 and data["depth_min_imbalance"] == 0.25
     assert (tmp_path / "robustness-learned.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _three_residual_seeds():
+    """Analytic references and three residual models on a 2x2 grid (cell area 0.5)."""
+    stable = np.array([[True, False], [False, False]])
+    success = {
+        "analytic": np.array([[1.0, 0.95], [0.0, 0.0]]),  # 2 cells
+        "residual-1": np.array([[1.0, 1.0], [1.0, 0.0]]),  # 3 cells, keeps 2, adds 1
+        "residual-2": np.array([[1.0, 0.0], [0.0, 0.0]]),  # 1 cell, keeps 1, adds 0
+        "residual-3": np.array([[1.0, 1.0], [1.0, 1.0]]),  # 4 cells, keeps 2, adds 2
+        "rl": np.zeros((2, 2)),
+        "envelope": np.array([[1.0, 1.0], [1.0, 1.0]]),  # 4 cells
+    }
+    refs = {"analytic": stable, "envelope": np.ones((2, 2), bool)}
+    return success, stable, refs
+
+
+def test_region_table_sums_up_the_models_of_each_learned_kind():
+    success, stable, refs = _three_residual_seeds()
+    t = region_table(success, stable, 0.5, references=refs)
+    assert set(t["comparisons"]) == {"residual-1", "residual-2", "residual-3", "rl"}
+    assert t["comparisons"]["residual-1"]["analytic"]["extension"] == 0.5
+    assert "residual_vs_analytic" not in t  # the historical key is the single model's
+    res = t["seeds"]["residual"]
+    assert res["models"] == ["residual-1", "residual-2", "residual-3"]
+    assert res["cells"] == {"mean": 8 / 3, "std": float(np.std([3, 1, 4])), "values": [3, 1, 4]}
+    assert res["area"]["values"] == [1.5, 0.5, 2.0] and res["area"]["mean"] == 4 / 3
+    assert res["area"]["std"] == pytest.approx(np.sqrt(((1.5 - 4 / 3) ** 2 + (0.5 - 4 / 3) ** 2
+                                                        + (2 - 4 / 3) ** 2) / 3))  # fmt: skip
+    keep = res["contains_reference"]["analytic"]
+    assert keep == {"mean": 5 / 6, "std": float(np.std([1.0, 0.5, 1.0])), "values": [1.0, 0.5, 1.0]}
+    ext = res["extension"]["analytic"]
+    assert ext["values"] == [0.5, 0.0, 1.0] and ext["mean"] == 0.5
+    assert ext["std"] == float(np.std([0.5, 0.0, 1.0]))  # ddof=0
+    assert res["contains_reference"]["envelope"]["values"] == [0.75, 0.25, 1.0]
+    assert res["extension"]["envelope"] == {"mean": 0.0, "std": 0.0, "values": [0.0, 0.0, 0.0]}
+    rl = t["seeds"]["rl"]  # one model: std 0
+    assert rl["models"] == ["rl"] and rl["cells"] == {"mean": 0.0, "std": 0.0, "values": [0]}
+    # a reference without cells: no containment, so no mean either
+    t = region_table({"analytic": np.zeros((2, 2)), "residual": np.ones((2, 2))}, stable, 1.0)
+    assert t["seeds"]["residual"]["contains_reference"]["analytic"] == {
+        "mean": None, "std": None, "values": [None],
+    }  # fmt: skip
+    assert t["residual_vs_analytic"]["added_cells"] == 4
+    # labels of any name, their kinds given
+    t = region_table({"analytic": success["analytic"], "s0": success["residual-1"]}, stable, 0.5,
+                     kinds={"analytic": "analytic", "s0": "residual"})  # fmt: skip
+    assert t["seeds"]["residual"]["models"] == ["s0"] and "s0" in t["comparisons"]
+
+
+def _model_copies(tmp_path, n, kind="residual", **changed):
+    """n copies of the shipped model (the same weights: same maps), the last one's record
+    with ``changed`` env arguments."""
+    import shutil
+
+    from vsgym.training.compare import shipped_model
+
+    src = shipped_model(kind)
+    paths = []
+    for i in range(n):
+        dst = tmp_path / f"seed{i}.zip"
+        shutil.copy(src, dst)
+        record = json.loads(src.with_suffix(".json").read_text())
+        if i == n - 1:
+            record["env_kwargs"].update(changed)
+        dst.with_suffix(".json").write_text(json.dumps(record))
+        paths.append(str(dst))
+    return paths
+
+
+def test_several_models_of_a_kind_are_named_in_order_and_share_their_env(tmp_path):
+    from vsgym.training.compare import load_policy_specs
+
+    paths = _model_copies(tmp_path, 3)
+    specs = load_policy_specs("residual", paths)
+    assert [s.label for s in specs] == ["residual-1", "residual-2", "residual-3"]
+    assert [s.model for s in specs] == paths
+    assert [s.label for s in load_policy_specs("residual", paths[:1])] == ["residual"]
+    (tmp_path / "bad").mkdir()
+    bad = _model_copies(tmp_path / "bad", 2, error_gain=10.0)
+    with pytest.raises(ValueError, match=r"seed0\.zip.*seed1\.zip.*error_gain: 50\.0 vs 10\.0"):
+        load_policy_specs("residual", bad)
+    with pytest.raises(ValueError, match="given twice"):
+        load_policy_specs("residual", [paths[0], paths[0]])
+    for extra in (["--residual-model", ",".join(bad)], ["--residual-model", ","]):
+        with pytest.raises(SystemExit) as exc:
+            main(TINY + extra)
+        assert exc.value.code == 2
+
+
+def test_tiny_study_of_three_residual_seeds(tmp_path, capsys):
+    paths = _model_copies(tmp_path, 3)
+    js = tmp_path / "s.json"
+    argv = TINY + ["--policies", "analytic,residual", "--residual-model", ",".join(paths),
+                   "--json", str(js), "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "residual (3 seeds)" in out and "residual-3" in out
+    data = json.loads(js.read_text())
+    assert set(data["success"]) == {"analytic", "residual-1", "residual-2", "residual-3"}
+    assert [p["label"] for p in data["policies"]] == ["analytic", "residual-1", "residual-2",
+                                                      "residual-3"]  # fmt: skip
+    seeds = data["table"]["seeds"]["residual"]
+    assert seeds["models"] == ["residual-1", "residual-2", "residual-3"]
+    assert seeds["cells"]["std"] == 0.0  # the same weights: the same maps
+    assert len(set(map(str, (data["success"][m] for m in seeds["models"])))) == 1
+    assert set(data["table"]["comparisons"]) == set(seeds["models"])
+    assert (tmp_path / "robustness-learned.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_figure_wraps_nine_panels_into_rows(tmp_path):
+    from vsgym.plotting import plot_learned_robustness
+
+    labels = ["analytic", "residual-1", "residual-2", "residual-3", "rl-1", "rl-2", "rl-3",
+              "best-analytic", "envelope"]  # fmt: skip
+    rng = np.random.default_rng(0)
+    success = {k: rng.uniform(0.5, 1.0, (3, 3)) for k in labels}
+    stable = np.array([[True, True, False]] * 3)
+    regions = {"eig_stable": stable, "margin": np.where(stable, 1.0, -1.0),
+               "bauer_fike_certified": np.zeros((3, 3), bool)}  # fmt: skip
+    values = [-0.3, 0.0, 0.3]
+    summary = {
+        "x": {"name": "focal", "values": values}, "y": {"name": "depthdist", "values": values},
+        "analytic_regions": regions, "variants": {"regions": {"c": regions},
+                                                  "best_local_class": "c"},
+        "success": success, "table": region_table(success, stable, 0.09),
+        "episodes_per_cell": 1, "env": "vsgym/ResidualServo-v0", "controller": "points",
+        "seed": 0, "training_box": {"x": [-0.2, 0.2], "y": [-0.2, 0.2]},
+    }  # fmt: skip
+    fig = plot_learned_robustness(summary)
+    panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+    assert [ax.get_title().split(":")[0] for ax in panels] == labels
+    rows = {round(ax.get_position().y0, 2) for ax in panels}
+    assert len(rows) == 3  # 3 rows of 3, not 9 in a row
+    fig.savefig(tmp_path / "nine.png", dpi=60)

@@ -9,6 +9,10 @@ errors fixed (``reset(options={"errors": ...})``), and the success rate is recor
 - "residual": a residual model (base + learned correction);
 - "rl": a pure RL model (the same env with ``base="none"``).
 
+Several models of a learned kind (e.g. one per training seed) are "residual-1",
+"residual-2", ... (``load_policy_specs``); the region table sums them up per kind, mean
+± std over the models (``region_table``'s ``seeds``).
+
 Against the strongest analytic baseline, not one chosen after the fact
 (``vsgym.controllers.variants``: every feature set x L_hat x depth model):
 
@@ -35,8 +39,9 @@ variant, the envelope and the region table are one study on shared spec and task
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +59,7 @@ __all__ = [
     "run_tasks",
     "shipped_model",
     "load_policy_spec",
+    "load_policy_specs",
     "cell_errors",
     "make_tasks",
     "region_table",
@@ -67,6 +73,9 @@ __all__ = [
 
 POLICIES: tuple[str, ...] = ("analytic", "residual", "rl")
 """Policy kinds of the comparison."""
+
+LEARNED: tuple[str, ...] = ("residual", "rl")
+"""The learned kinds, compared against every analytic reference."""
 
 MODELS_DIR = Path(__file__).parent / "models"
 SHIPPED_MODELS: dict[str, str] = {
@@ -229,6 +238,51 @@ def load_policy_spec(kind: str, model: str | Path | None = None) -> PolicySpec:
     raise ValueError(f"no {record.name} nor config.yml next to {str(path)!r}: env unknown")
 
 
+_UNSET = object()  # an argument that one of two envs does not set
+
+
+def load_policy_specs(kind: str, models: Sequence[str | Path | None]) -> list[PolicySpec]:
+    """The ``PolicySpec`` of each model of one learned kind, e.g. one per training seed.
+
+    One model keeps the plain label (the kind: "residual" or "rl"); several are named
+    ``<kind>-1``, ``<kind>-2``, ... in the given order. All models of a kind must run in
+    the same env (the same ``env_kwargs`` after ``load_policy_spec``): the study compares
+    them cell by cell on the same episodes.
+
+    Raises:
+        ValueError: no model, the same model twice, or two models whose env differs
+            (naming both and the arguments that differ).
+    """
+    if kind not in LEARNED:
+        raise ValueError(f"several models are for the learned kinds {', '.join(LEARNED)}; "
+                         f"got {kind!r}")  # fmt: skip
+    models = list(models)
+    if not models:
+        raise ValueError(f"at least one {kind} model is needed")
+    specs = [load_policy_spec(kind, m) for m in models]
+    paths = [s.model for s in specs]
+    if len(set(paths)) != len(paths):
+        twice = next(p for p in paths if paths.count(p) > 1)
+        raise ValueError(f"the {kind} model {twice!r} is given twice")
+    first = specs[0]
+    for spec in specs[1:]:
+        if spec.env_kwargs != first.env_kwargs:
+            keys = sorted(set(first.env_kwargs) | set(spec.env_kwargs))
+            diff = ", ".join(
+                f"{k}: {first.env_kwargs.get(k, '(unset)')!r} vs "
+                f"{spec.env_kwargs.get(k, '(unset)')!r}"
+                for k in keys
+                if first.env_kwargs.get(k, _UNSET) != spec.env_kwargs.get(k, _UNSET)
+            )
+            raise ValueError(
+                f"the {kind} models {first.model!r} and {spec.model!r} run in different envs "
+                f"({diff}): all models of a kind must share the env"
+            )
+    if len(specs) == 1:
+        return specs
+    return [replace(s, name=f"{kind}-{i}") for i, s in enumerate(specs, start=1)]
+
+
 def cell_errors(
     names: tuple[str, str], values: tuple[float, float], direction: np.ndarray | None
 ) -> dict[str, Any]:
@@ -340,8 +394,18 @@ def _versus(learned: np.ndarray, reference: np.ndarray, eig_stable: np.ndarray) 
     }
 
 
-LEARNED = ("residual", "rl")
-"""The learned kinds, compared against every analytic reference."""
+def _learned_kind(label: str) -> str | None:
+    """The learned kind of a label: "residual", "residual-2" -> "residual"; else None."""
+    m = re.fullmatch(r"(residual|rl)(-\d+)?", label)
+    return None if m is None else m.group(1)
+
+
+def _spread(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean and std (ddof=0) over the models of a kind; None where no value is defined."""
+    known = [v for v in values if v is not None]
+    if not known:
+        return {"mean": None, "std": None, "values": list(values)}
+    return {"mean": float(np.mean(known)), "std": float(np.std(known)), "values": list(values)}
 
 
 def region_table(
@@ -351,6 +415,7 @@ def region_table(
     *,
     threshold: float = 0.9,
     references: dict[str, np.ndarray] | None = None,
+    kinds: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Area of the success >= ``threshold`` region per policy, and its part outside eig(Q).
 
@@ -364,9 +429,18 @@ def region_table(
     ``references`` maps the analytic references among ``success`` ("analytic",
     "best-analytic", "envelope") to their own eig(Q)-stable grids (default: "analytic"
     with ``eig_stable``); ``comparisons[learned][reference]`` holds the same containment
-    (``contains_reference``) and extension of every learned policy ("residual", "rl")
-    against each of them, the added cells counted as eig-unstable against that
-    reference's own prediction.
+    (``contains_reference``) and extension of every learned policy against each of them,
+    the added cells counted as eig-unstable against that reference's own prediction.
+
+    The learned policies are those whose kind is "residual" or "rl": ``kinds`` maps
+    labels of ``success`` to their kinds (default: read from the label, "residual",
+    "residual-1", "rl-2", ...). ``seeds[kind]`` sums up the models of each learned kind
+    (e.g. one per training seed): ``models`` (their labels, in ``success``' order),
+    ``cells`` and ``area`` of their regions, and per reference ``contains_reference``
+    and ``extension``, each as ``{"mean", "std", "values"}``: ``values`` per model in
+    the order of ``models``, ``std`` the population std (ddof=0), so 0.0 for one model;
+    a containment or extension is None where the reference has no cell, and its mean and
+    std are over the models where it is defined (None if none).
     """
     table: dict[str, Any] = {"threshold": threshold, "policies": {}}
     regions = {k: v >= threshold for k, v in success.items()}
@@ -386,17 +460,42 @@ def region_table(
         cmp = _versus(regions["residual"], regions["analytic"], eig_stable)
         cmp = {"contains_analytic": cmp.pop("contains_reference"), **cmp}  # the historical key
         table["residual_vs_analytic"] = cmp
+    kinds = dict(kinds or {})
+    learned = {}  # label -> kind, in the order of success
+    for label in regions:
+        kind = kinds[label] if label in kinds else _learned_kind(label)
+        if kind in LEARNED:
+            learned[label] = kind
     comparisons = {
-        kind: {
-            ref: _versus(regions[kind], regions[ref], np.asarray(stable, dtype=bool))
+        label: {
+            ref: _versus(regions[label], regions[ref], np.asarray(stable, dtype=bool))
             for ref, stable in refs.items()
             if ref in regions
         }
-        for kind in LEARNED
-        if kind in regions
+        for label in learned
     }
     if any(comparisons.values()):
         table["comparisons"] = comparisons
+    seeds = {}
+    for kind in LEARNED:
+        models = [label for label, k in learned.items() if k == kind]
+        if not models:
+            continue
+        rows = [table["policies"][m] for m in models]
+        summary: dict[str, Any] = {
+            "models": models,
+            "cells": _spread([r["cells"] for r in rows]),
+            "area": _spread([r["area"] for r in rows]),
+        }
+        for key in ("contains_reference", "extension"):
+            summary[key] = {
+                ref: _spread([comparisons[m][ref][key] for m in models])
+                for ref in refs
+                if ref in regions
+            }
+        seeds[kind] = summary
+    if seeds:
+        table["seeds"] = seeds
     return table
 
 
@@ -546,7 +645,10 @@ def learned_robustness_map(
     Args:
         env_id: ``vsgym/ResidualServo-v0`` or a variant id of it (its registered
             arguments join ``env_kwargs``), e.g. ``vsgym/ResidualServoMalis7-v0``.
-        specs: the policies (``load_policy_spec``).
+        specs: the policies (``load_policy_spec``; several models of one kind, e.g. one
+            per training seed, from ``load_policy_specs``: each label once). The
+            "analytic" base runs in the env of the first residual model, else of the
+            first RL model.
         x: ``ErrorAxis`` of the columns (``vsgym.controllers.robustness``).
         y: ``ErrorAxis`` of the rows.
         grid: cells per axis.
@@ -613,16 +715,17 @@ def learned_robustness_map(
     ]
     common = dict(learned[0]) if learned else {}
     specs = [
-        PolicySpec(
-            s.kind,
-            s.model,
-            {**common, **extra, **base.env_kwargs()}
+        replace(
+            s,
+            env_kwargs={**common, **extra, **base.env_kwargs()}
             if s.kind == "analytic"
             else {**s.env_kwargs, **extra},
-            s.algo,
         )
         for s in specs
     ]
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"every policy needs its own label (PolicySpec.name), got {labels}")
     # the analytic regions, for the env's true camera and target at the goal
     from vsgym.envs.servo_env import env_parts
 
@@ -712,7 +815,8 @@ def learned_robustness_map(
             },
             "best_local_class": "/".join(best.local_class),
         }
-    table = region_table(success, rmap.eig_stable, dx * dy, references=references)
+    kinds = {s.label: s.kind for s in specs}
+    table = region_table(success, rmap.eig_stable, dx * dy, references=references, kinds=kinds)
     doc = {
         "study": "robustness-learned",
         "env": study_id,
@@ -720,6 +824,7 @@ def learned_robustness_map(
         "policies": [
             {
                 "kind": s.kind,
+                "label": s.label,
                 "model": None if s.model is None else Path(s.model).name,
                 "algo": s.algo,
                 "env_kwargs": s.env_kwargs,

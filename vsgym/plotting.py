@@ -131,8 +131,15 @@ def plot_robustness_map(rmap, *, title: str = "") -> Figure:
     return fig
 
 
+MAX_PANELS_PER_ROW = 4
+"""Panels per row of ``plot_learned_robustness`` (more policies wrap into rows)."""
+
+
 def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
     """Success maps of ``vsgym study robustness-learned``, one panel per policy.
+
+    One panel per model too (several training seeds: "residual-1", "residual-2", ...);
+    more than ``MAX_PANELS_PER_ROW`` panels wrap into rows of about equal length.
 
     Colour: success rate of the cell; white contour: success >= 90 %; black contour:
     eig(Q) stability boundary of the analytic controller; hatched: Bauer-Fike
@@ -160,14 +167,20 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
         )
         own["envelope"] = (np.full(stable.shape, np.nan), np.zeros(stable.shape))
     kinds = list(summary["success"])
-    fig, axes = plt.subplots(
-        1, len(kinds), figsize=(4.6 * len(kinds) + 1, 5.2), squeeze=False, constrained_layout=True
-    )
+    nrows = -(-len(kinds) // MAX_PANELS_PER_ROW)  # ceil: wrap into rows of at most 4
+    ncols = -(-len(kinds) // nrows)  # the rows as even as they go
+    fig, grid = plt.subplots(
+        nrows, ncols, figsize=(4.6 * ncols + 1, 4.7 * nrows + 0.5), squeeze=False,
+        constrained_layout=True,
+    )  # fmt: skip
+    axes = grid.ravel()
+    for ax in axes[len(kinds) :]:
+        ax.set_visible(False)
     dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2
     extent = (x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy)
     image = None
     box = summary.get("training_box")  # older documents have none
-    for ax, kind in zip(axes[0], kinds):
+    for ax, kind in zip(axes, kinds):
         margin, certified = own.get(kind, study)
         rate = np.asarray(summary["success"][kind], dtype=float)
         image = ax.imshow(rate, origin="lower", extent=extent, vmin=0, vmax=1, cmap="viridis",
@@ -188,7 +201,7 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
         ax.set_title(f"{kind}: {row['cells']} cells >= 90 % ({row['cells_outside_eig_stable']} "
                      "outside eig(Q) stable)", fontsize=9)  # fmt: skip
         ax.set(xlabel=_axis_label(summary["x"]["name"]), ylabel=_axis_label(summary["y"]["name"]))
-    fig.colorbar(image, ax=axes[0].tolist(), label="success rate", shrink=0.8)
+    fig.colorbar(image, ax=axes[: len(kinds)].tolist(), label="success rate", shrink=0.8)
     handles = [
         plt.Line2D([], [], color="k", lw=2, label="eig(Q) stability boundary"),
         plt.Rectangle((0, 0), 1, 1, fc="white", ec="k", hatch="//", label="Bauer-Fike certified"),
@@ -196,7 +209,7 @@ def plot_learned_robustness(summary: dict, *, title: str = "") -> Figure:
     ]
     if box is not None:
         handles.append(plt.Line2D([], [], color="r", ls=":", lw=1.8, label="training box"))
-    axes[0][0].legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.8)
+    axes[0].legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.8)
     n = summary["episodes_per_cell"]
     fig.suptitle(
         title

@@ -22,7 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "along the worst direction), xi), run the same seeded episodes of "
         "vsgym/ResidualServo-v0 (or a variant id) with the cell's errors for each policy: "
         "'analytic' (the base controller, zero correction), 'residual' (base + learned "
-        "correction), 'rl' (no base). Prints the table of the success >= 90 % regions; "
+        "correction), 'rl' (no base). Several models of a kind (--residual-model "
+        "a.zip,b.zip,c.zip: e.g. three training seeds) are residual-1, residual-2, ... "
+        "with a row of their mean ± std. Prints the table of the success >= 90 % regions; "
         "draws the success maps over the eig(Q)-stable and Bauer-Fike certified regions. "
         "Needs [envs,train].",
     )
@@ -38,8 +40,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--policies", default="analytic,residual,rl", help="comma list of analytic,residual,rl"
     )
-    p.add_argument("--residual-model", default=None, help="zip (default: the shipped one)")
-    p.add_argument("--rl-model", default=None, help="zip (default: the shipped one)")
+    for kind in ("residual", "rl"):
+        p.add_argument(
+            f"--{kind}-model",
+            default=None,
+            help="zip, or a comma list of zips trained in the same env (e.g. one per "
+            f"training seed: {kind}-1, {kind}-2, ... in the table, with their mean ± std); "
+            "default: the shipped one",
+        )
     p.add_argument(
         "--controller",
         default=None,
@@ -96,7 +104,13 @@ def _cmd(args: argparse.Namespace) -> int:
     from vsgym.controllers.variants import parse_variant
     from vsgym.io import write_json
     from vsgym.parallel import run_tasks
-    from vsgym.training.compare import POLICIES, learned_robustness_map, load_policy_spec
+    from vsgym.training.compare import (
+        LEARNED,
+        POLICIES,
+        learned_robustness_map,
+        load_policy_spec,
+        load_policy_specs,
+    )
 
     check_outputs(args, "robustness-learned.png")  # before any work: a bad path fails now
     kinds = [k.strip() for k in args.policies.split(",") if k.strip()]
@@ -115,7 +129,12 @@ def _cmd(args: argparse.Namespace) -> int:
         raise ValueError(f"--depth-imbalance must be in [0, 1], got {args.depth_imbalance}")
     x, y = parse_axis(args.x), parse_axis(args.y)
     models = {"residual": args.residual_model, "rl": args.rl_model}
-    specs = [load_policy_spec(k, models.get(k)) for k in kinds]
+    specs = []
+    for k in kinds:
+        if k in LEARNED:
+            specs += load_policy_specs(k, _model_list(f"--{k}-model", models[k]))
+        else:
+            specs.append(load_policy_spec(k))
     if args.select_episodes <= 0:
         raise ValueError(f"--select-episodes must be > 0, got {args.select_episodes}")
     # before any cell: every model loads, the env takes each policy's arguments and ours
@@ -148,16 +167,22 @@ def _cmd(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - t0
     table = summary["table"]
     print(
-        f"robustness-learned: {', '.join(kinds)} on {args.env} (base "
+        f"robustness-learned: {', '.join(s.label for s in specs)} on {args.env} (base "
         f"'{summary['controller']}'), {x.name} x {y.name}, {args.grid}x{args.grid} cells, "
         f"{args.episodes_per_cell} episodes per cell, seed {args.seed} ({seconds:.0f} s)"
     )
-    print(f"  {'policy':<14} {'cells >= 90 %':>14} {'area':>8} {'outside eig(Q) stable':>22}")
+    print(f"  {'policy':<20} {'cells >= 90 %':>14} {'area':>8} {'outside eig(Q) stable':>22}")
     for kind, row in table["policies"].items():
         print(
-            f"  {kind:<14} {row['cells']:>14d} {row['area']:>8.4f} "
+            f"  {kind:<20} {row['cells']:>14d} {row['area']:>8.4f} "
             f"{row['cells_outside_eig_stable']:>12d} ({row['fraction_outside_eig_stable']:.0%})"
         )
+    for kind, seeds in table.get("seeds", {}).items():
+        if len(seeds["models"]) > 1:
+            cells, area = seeds["cells"], seeds["area"]
+            name = f"{kind} ({len(seeds['models'])} seeds)"
+            print(f"  {name:<20} {cells['mean']:>7.1f} ± {cells['std']:<4.1f} "
+                  f"{area['mean']:>8.4f} ± {area['std']:.4f} (mean ± std)")  # fmt: skip
     if "variants" in summary:
         sel = summary["variants"]["selection"]
         top = sel["ranking"][0]
@@ -178,6 +203,17 @@ def _cmd(args: argparse.Namespace) -> int:
                 f"{cmp['added_cells']} ({cmp['extension']:+.0%} of its area; "
                 f"{cmp['added_cells_eig_unstable']} where its eig(Q) is unstable)"
             )
+    for kind, seeds in table.get("seeds", {}).items():
+        if len(seeds["models"]) < 2:
+            continue
+        for ref, keep in seeds["contains_reference"].items():
+            ext = seeds["extension"][ref]
+            if keep["mean"] is not None:
+                print(
+                    f"  {kind} ({len(seeds['models'])} seeds) keeps {keep['mean']:.0%} ± "
+                    f"{keep['std']:.0%} of the {ref} cells, extension {ext['mean']:+.0%} ± "
+                    f"{ext['std']:.0%}"
+                )
     if args.out is not None:
         from vsgym.io import save_figure
         from vsgym.plotting import plot_learned_robustness
@@ -189,3 +225,13 @@ def _cmd(args: argparse.Namespace) -> int:
         write_json(args.json, summary)  # no wall time inside: the file is reproducible
         print(f"  maps: {args.json}")
     return 0
+
+
+def _model_list(flag: str, value: str | None) -> list[str | None]:
+    """The zips of a comma list (``[None]``: the shipped model)."""
+    if value is None:
+        return [None]
+    paths = [v.strip() for v in value.split(",") if v.strip()]
+    if not paths:
+        raise ValueError(f"{flag} takes a zip or a comma list of zips, got {value!r}")
+    return paths
