@@ -21,7 +21,8 @@ configuration of ManiSkill):
   with ``pack`` / ``unpack``, the one place that knows index ranges;
 - ``servo_env``: ``ServoEnv`` composes them and owns the only step loop;
   ``zoom_control.ZoomControlEnv`` is a configuration of the same parts and
-  ``wrappers.ResidualAction`` (``ResidualServoEnv``) a ``gymnasium.Wrapper``;
+  ``wrappers.ResidualAction`` (``ResidualServoEnv``) a ``gymnasium.Wrapper``, as is
+  ``zoom_residual.ZoomResidualEnv`` (a correction of a tuned zoom rule);
 - ``policies``, ``evaluation`` (``run_episode``, the one rollout loop), ``video``.
 
 ``env.unwrapped.layout.unpack(obs)`` reads a servo observation by name;
@@ -93,6 +94,14 @@ register(
     kwargs=ZOOM_TRACK_KWARGS,
 )
 
+# residual zoom: a learned correction of the best tuned zoom rule's focal rate, on ZoomTrack
+ZOOM_TRACK_RESIDUAL_ID = "vsgym/ZoomTrackResidual-v0"
+register(
+    id=ZOOM_TRACK_RESIDUAL_ID,
+    entry_point="vsgym.envs.zoom_residual:ZoomResidualEnv",
+    kwargs=ZOOM_TRACK_KWARGS,
+)
+
 HARD_ENV_ID = "vsgym/PinholeServoHard-v0"
 """The pinhole servo env with large start rolls (``start_rotation`` (10, 10, 180) deg)."""
 TRACK_ENV_ID = "vsgym/PinholeTrackServo-v0"
@@ -102,7 +111,10 @@ SERVO_ENV_IDS: tuple[str, ...] = tuple(_SPECS)
 """The servo envs (twist actions, every ``obs_mode``; analytic controllers act on them)."""
 ZOOM_ENV_IDS: tuple[str, ...] = (ZOOM_CONTROL_ID, ZOOM_TRACK_ID)
 """The zoom-control envs (``ZoomControlEnv``: the agent drives the zoom only)."""
-ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + ZOOM_ENV_IDS
+ZOOM_RESIDUAL_ENV_IDS: tuple[str, ...] = (ZOOM_TRACK_RESIDUAL_ID,)
+"""The residual zoom envs (``vsgym.envs.zoom_residual.ZoomResidualEnv``: the action
+corrects a tuned zoom rule's focal rate; zero is the rule)."""
+ENV_IDS: tuple[str, ...] = SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + ZOOM_ENV_IDS + ZOOM_RESIDUAL_ENV_IDS
 """Every registered environment id."""
 
 # -- the ids of the shipped models' env settings -------------------------------------------

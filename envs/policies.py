@@ -40,6 +40,7 @@ __all__ = [
     "ZeroAction",
     "ZoomToFocal",
     "ZoomAgent",
+    "ResidualZoomAgent",
     "ZOOM_POLICIES",
     "make_policy",
 ]
@@ -510,8 +511,59 @@ class ZoomAgent(ModelPolicy):
         super().__init__(ZOOM_AGENT_MODEL if model is None else model, deterministic=deterministic)
 
 
+class ResidualZoomAgent(ModelPolicy):
+    """A model trained on a residual zoom env, as a policy of the zoom env itself.
+
+    The model was trained on ``vsgym/ZoomTrackResidual-v0`` (``ZoomResidualEnv``): its
+    action corrects a zoom rule's focal rate. This policy computes the rule on the zoom
+    env (``vsgym/ZoomTrack-v0``, or any zoom env), gives the model the residual env's
+    observation (the zoom observation and the rule's rate) and returns the rate the
+    residual env would apply (``ZoomRuleResidual``, shared with the env), so that it
+    runs beside the rules on the same env and seeds (``vsgym study zoom``). The rule,
+    its parameters and ``residual_scale`` come from the model's record
+    (``ZoomRuleResidual.of_model``).
+
+    Args:
+        model: path of the SB3 model zip (any algorithm of ``ModelPolicy``).
+        deterministic: use the mean action (the evaluation convention).
+
+    Raises:
+        FileNotFoundError: ``model`` does not exist.
+        ValueError: a model without a record of a residual zoom env.
+    """
+
+    name = "residual-zoom"
+
+    def __init__(self, model: str | Path, *, deterministic: bool = True) -> None:
+        from vsgym.envs.zoom_residual import ZoomRuleResidual
+
+        super().__init__(model, deterministic=deterministic)
+        self.residual = ZoomRuleResidual.of_model(self.path)
+
+    def reset(self, env) -> None:
+        """Reset the rule on the env; check that the model fits its residual spaces."""
+        zoom = env.unwrapped
+        self._layouts = (zoom.layout, zoom.layout.extended(("base_action", (1,))))
+        self.residual.reset(env)
+        mine = (self.model.observation_space.shape, self.model.action_space.shape)
+        if mine != ((self._layouts[1].size,), (1,)):
+            raise ValueError(
+                f"the model {self.path} expects observations and actions of shapes {mine}, "
+                f"a residual zoom env on {zoom.__class__.__name__} gives "
+                f"{((self._layouts[1].size,), (1,))}{self._record_hint()}"
+            )
+
+    def __call__(self, obs) -> np.ndarray:
+        """The rule's focal rate corrected by the model (what the residual env applies)."""
+        from vsgym.envs.zoom_residual import observation_with_rule
+
+        base = self.residual.rule_action(obs)
+        action = super().__call__(observation_with_rule(*self._layouts, obs, base))
+        return self.residual.applied(base, action)
+
+
 class ZeroAction:
-    """The zero action: on ``vsgym/ResidualServo-v0``, its base controller alone."""
+    """The zero action: a residual env's base alone (controller, or zoom rule)."""
 
     name = "zero"
 
@@ -531,8 +583,10 @@ ZOOM_POLICIES: tuple[str, ...] = (
     "margin-zoom",
     "tordoff-murray",
     "zoom-agent",
+    "residual-zoom",
 )
-"""Policies of ``vsgym/ZoomControl-v0`` (the env's invariant controller positions)."""
+"""Policies of ``vsgym/ZoomControl-v0`` (the env's invariant controller positions);
+"residual-zoom" runs a model trained on ``vsgym/ZoomTrackResidual-v0``."""
 
 
 def _same_entry_point(env_id: str, family: str) -> bool:
@@ -562,7 +616,7 @@ def make_policy(
         gain: the analytic controller's lambda, 1/s.
         interaction: its L_hat ("current", "desired", "mean").
         depth: its depths (``POLICY_DEPTH_MODES``).
-        model: the zip of "model" or "zoom-agent".
+        model: the zip of "model", "zoom-agent" or "residual-zoom".
         policy_kwargs: the zoom policy's parameters (e.g. ``{"focal": 1200}`` for
             "zoom-to", ``{"size_band": (0.6, 0.7)}`` for "heuristic-zoom"), or an analytic
             controller's ``saturation``.
@@ -577,9 +631,11 @@ def make_policy(
             raise ValueError("controller 'model' needs a model zip (--model PATH)")
         return ModelPolicy(model, **kwargs)
     if name == "zero":
-        if not _same_entry_point(env_id, "vsgym/ResidualServo-v0"):
+        residual_ids = ("vsgym/ResidualServo-v0", "vsgym/ZoomTrackResidual-v0")
+        if not any(_same_entry_point(env_id, family) for family in residual_ids):
             raise ValueError(
-                f"controller 'zero' is for vsgym/ResidualServo-v0 (and its variants), not {env_id}"
+                f"controller 'zero' is for the residual envs ({', '.join(residual_ids)} and "
+                f"their variants), not {env_id}"
             )
         return ZeroAction()
     if name in ZOOM_POLICIES:
@@ -594,6 +650,13 @@ def make_policy(
         }
         if name == "zoom-agent":
             return ZoomAgent(model, **kwargs)
+        if name == "residual-zoom":
+            if model is None:
+                raise ValueError(
+                    "residual-zoom needs the zip of a model trained on a residual zoom env "
+                    "(--model PATH, e.g. of vsgym/ZoomTrackResidual-v0)"
+                )
+            return ResidualZoomAgent(model, **kwargs)
         try:
             return classes[name](**kwargs)
         except TypeError as exc:

@@ -21,7 +21,31 @@ from gymnasium import spaces
 from vsgym._checks import finite_scalar
 from vsgym.envs.layout import resized_image
 
-__all__ = ["ResidualAction", "ResizeImage"]
+__all__ = ["ResidualAction", "ResizeImage", "residual_applied"]
+
+
+def residual_applied(action, base: np.ndarray, residual_scale: float) -> np.ndarray:
+    """``clip(base + residual_scale * clip(action, -1, 1), -1, 1)`` as float32.
+
+    A zero action gives ``base`` itself, bit for bit (no arithmetic on it).
+
+    Args:
+        action: the correction, of ``base``'s shape.
+        base: the base policy's action (float32).
+        residual_scale: bound of the correction, in unit actions.
+
+    Raises:
+        ValueError: an action of another shape, or with NaN or infinite values.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != base.shape:
+        raise ValueError(f"action must have shape {base.shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action contains NaN or infinite values: {a}")
+    if not np.any(a):
+        return np.asarray(base, dtype=np.float32)  # bit for bit the base action
+    applied = np.clip(base + residual_scale * np.clip(a, -1.0, 1.0), -1.0, 1.0)
+    return np.asarray(applied, dtype=np.float32)
 
 
 class ResidualAction(gym.Wrapper):
@@ -113,17 +137,7 @@ class ResidualAction(gym.Wrapper):
 
     def step(self, action):
         """Apply the base action plus ``residual_scale`` times the correction."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action contains NaN or infinite values: {a}")
-        base = self._base_action
-        if np.any(a):
-            applied = np.clip(base + self.residual_scale * np.clip(a, -1.0, 1.0), -1.0, 1.0)
-        else:
-            applied = base  # bit for bit the base controller's action
-        applied = np.asarray(applied, dtype=np.float32)
+        applied = residual_applied(action, self._base_action, self.residual_scale)
         servo_obs, reward, term, trunc, info = self.env.step(applied)
         self._applied = applied
         obs = self._observation(servo_obs)

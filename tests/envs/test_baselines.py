@@ -207,10 +207,11 @@ def test_tuning_runs_on_training_seeds_and_the_study_adds_the_tuned_row(tmp_path
 
 
 def test_the_zoom_study_knows_every_zoom_policy():
-    from vsgym.commands.zoom_study import DEFAULT_POLICIES
+    from vsgym.commands.zoom_study import DEFAULT_POLICIES, POLICIES
     from vsgym.envs.policies import ZOOM_POLICIES
 
-    assert DEFAULT_POLICIES == ZOOM_POLICIES
+    assert POLICIES == ZOOM_POLICIES
+    assert DEFAULT_POLICIES == tuple(p for p in POLICIES if p != "residual-zoom")
 
 
 def test_a_model_policy_infers_on_one_torch_thread_unless_told():

@@ -13,6 +13,7 @@ from vsgym.envs import (
     SERVO_ENV_IDS,
     TRUE_SYSTEM_ENV_IDS,
     ZOOM_ENV_IDS,
+    ZOOM_RESIDUAL_ENV_IDS,
 )
 from vsgym.envs.policies import AnalyticPolicy
 from vsgym.envs.servo_env import env_parts
@@ -40,12 +41,13 @@ def test_ids_end_their_episodes_at_their_own_horizon():
         "vsgym/PinholeTrackServo-v0",
     }
     assert set(SERVO_ENV_IDS) == servo
-    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + ZOOM_ENV_IDS + TRUE_SYSTEM_ENV_IDS
+    zoom = ZOOM_ENV_IDS + ZOOM_RESIDUAL_ENV_IDS
+    assert ENV_IDS == SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + zoom + TRUE_SYSTEM_ENV_IDS
     for eid in ENV_IDS:  # no registered time limit that could disagree with the horizon
         assert gym.spec(eid).max_episode_steps is None
     for eid in SERVO_ENV_IDS + (RESIDUAL_ENV_ID,) + TRUE_SYSTEM_ENV_IDS:
         assert env_parts(eid)[1].horizon == vsgym.envs.MAX_EPISODE_STEPS
-    for eid in ZOOM_ENV_IDS:
+    for eid in zoom:
         assert env_parts(eid)[1].horizon == vsgym.envs.ZOOM_CONTROL_HORIZON
 
 

@@ -11,8 +11,16 @@ import numpy as np
 import pytest
 
 import vsgym.envs  # noqa: F401
-from vsgym.envs import ENV_IDS, RESIDUAL_ENV_ID, TRUE_SYSTEM_ENV_IDS, ZOOM_ENV_IDS
+from vsgym.envs import (
+    ENV_IDS,
+    RESIDUAL_ENV_ID,
+    TRUE_SYSTEM_ENV_IDS,
+    ZOOM_ENV_IDS,
+    ZOOM_RESIDUAL_ENV_IDS,
+)
 from vsgym.envs.task import failure_cost, progress_potential, servo_reward
+
+ZOOM_IDS = ZOOM_ENV_IDS + ZOOM_RESIDUAL_ENV_IDS
 
 QUIT_KWARGS = {
     env_id: {"base": "none", "residual_scale": 1.0}
@@ -31,7 +39,7 @@ def _episode(env, seed, action):
     return total, info, steps
 
 
-@pytest.mark.parametrize("env_id", [e for e in ENV_IDS if e not in ZOOM_ENV_IDS])
+@pytest.mark.parametrize("env_id", [e for e in ENV_IDS if e not in ZOOM_IDS])
 @pytest.mark.parametrize("seed", [0, 3])
 def test_quitting_scores_below_holding_still(env_id, seed):
     env = gym.make(env_id, control="kinematic", **QUIT_KWARGS.get(env_id, {}))
@@ -47,7 +55,7 @@ def test_quitting_scores_below_holding_still(env_id, seed):
     env.close()
 
 
-@pytest.mark.parametrize("env_id", ZOOM_ENV_IDS)
+@pytest.mark.parametrize("env_id", ZOOM_IDS)
 def test_a_zoom_control_joint_limit_scores_below_holding_the_zoom(env_id):
     # the agent only zooms, so a failure (a joint limit) is forced on a real state
     env = gym.make(env_id, detection="fast")

@@ -85,6 +85,17 @@ vsgym/ZoomTrack-v0:
   <<: *zoom
   n_timesteps: 150000
 
+# the residual zoom agent on the best tuned rule (zero action = the rule): ZoomTrack's recipe,
+# but the policy starts with std exp(-1.5) = 0.22 instead of exp(-0.5) = 0.61, so that
+# early exploration stays near the rule (a correction of +-0.6 x residual_scale on every
+# step would blur or lose the target and bury the rule's 87 % under noise)
+vsgym/ZoomTrackResidual-v0:
+  <<: *zoom
+  n_timesteps: 150000
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.5
+
 # residual RL on the points controller, errors wide enough to leave its stability domain
 # (the shipped model: training/models/residual-points-ppo.json records the run)
 vsgym/ResidualServoErrorGain-v0: &residual

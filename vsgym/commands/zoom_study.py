@@ -26,8 +26,11 @@ DEFAULT_POLICIES = (
     "tordoff-murray",
     "zoom-agent",
 )
+"""The study's default rows (every policy that needs no model of yours)."""
+POLICIES = DEFAULT_POLICIES + ("residual-zoom",)
 """``vsgym.envs.policies.ZOOM_POLICIES``, written out: importing envs here would load
-PyBullet for ``vsgym --help`` (a test keeps the two equal)."""
+PyBullet for ``vsgym --help`` (a test keeps the two equal). "residual-zoom" needs
+``--residual-model``."""
 TUNED_RULES = "zoom_rules.json"
 """The shipped tuned rules (``vsgym study zoom --tune``), in ``vsgym/envs/models/``."""
 
@@ -95,7 +98,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--policies",
         default=",".join(DEFAULT_POLICIES),
-        help="comma-separated subset of " + ",".join(DEFAULT_POLICIES),
+        help="comma-separated subset of " + ",".join(POLICIES) + " (default: all but "
+        "residual-zoom, which --residual-model adds)",
+    )
+    p.add_argument(
+        "--residual-model",
+        type=Path,
+        default=None,
+        help="a model zip trained on a residual zoom env (vsgym/ZoomTrackResidual-v0): the "
+        "residual-zoom row, its rule and scale read from the model's record; it runs on "
+        "--env itself, on the same seeds",
     )
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for zoom.png")
@@ -178,11 +190,13 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be > 0, got {args.episodes}")
     names = [n.strip() for n in args.policies.split(",") if n.strip()]
-    bad = [n for n in names if n not in DEFAULT_POLICIES]
+    bad = [n for n in names if n not in POLICIES]
     if bad or not names:
-        raise ValueError(
-            f"--policies must be among {', '.join(DEFAULT_POLICIES)}; got {bad or names}"
-        )
+        raise ValueError(f"--policies must be among {', '.join(POLICIES)}; got {bad or names}")
+    if args.residual_model is not None and "residual-zoom" not in names:
+        names.append("residual-zoom")
+    if "residual-zoom" in names and args.residual_model is None:
+        raise ValueError("residual-zoom needs --residual-model PATH (a residual zoom model zip)")
     if args.tune:
         return _tune(args, names)
     env_id = args.env
@@ -219,8 +233,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--tuned-only needs tuned rules (--tuned FILE)")
     from vsgym.envs.servo_env import env_parts
 
-    if "zoom-agent" in names:  # the model loads and fits the env before any episode
-        check_env_policy(env_id, {}, make_policy("zoom-agent", env_id, model=args.model))
+    models = {"zoom-agent": args.model, "residual-zoom": args.residual_model}
+    for name in set(models) & set(names):  # the model loads and fits the env before any episode
+        check_env_policy(env_id, {}, make_policy(name, env_id, model=models[name]))
     _, task = env_parts(env_id)  # the task's tolerances, no PyBullet client
     tolerance = (task.success_translation, float(np.rad2deg(task.success_rotation)))
     rows, focal_traces = [], {}
@@ -229,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         policy = make_policy(
             name,
             env_id,
-            model=args.model if name == "zoom-agent" else None,
+            model=models.get(name),
             policy_kwargs=policy_kwargs,
         )
         result = evaluate_policy(
@@ -256,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
             f"{row['detection_error_px'] or float('nan'):.3f} px  final f "
             f"{row['final_focal_px']['median']:.0f} px"
         )
-    rules = [r for r in rows if not r["label"].startswith("zoom-agent")]
+    rules = [r for r in rows if r["label"] not in models]  # the learned rows
     tuning = {n: tuned[n]["budget_episodes"] for n in tuned if n in names}
     if rules:  # every row against the best rule, on the same seeds
         best = max(rules, key=lambda r: r["success_rate"])
@@ -271,6 +286,7 @@ def run(args: argparse.Namespace) -> int:
     doc = {
         "env": env_id,
         "tuned_rules": None if tuned_path is None else str(tuned_path),
+        "residual_model": None if args.residual_model is None else str(args.residual_model),
         "tuning_budget_episodes": tuning,
         "episodes": args.episodes,
         "seeds": [args.seed, args.seed + args.episodes - 1],
