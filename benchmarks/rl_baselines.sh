@@ -102,6 +102,25 @@ for algo in sac tqc; do
     --eval-freq 50000 --eval-episodes 20 --save-freq 50000 --no-progress
 done
 
+# SAC and TQC on the fisheye and zoom envs: 4 batched sub-envs, 2 gradient steps per 4
+# transitions, observations normalized. Both SAC runs were stopped at their 100k checkpoint
+# (21 min; the 200k budget would have run past 30 min) and their best models evaluated on
+# the test seeds by the function `vsgym train` calls at the end (final_evaluation, 100
+# episodes); the TQC runs (2 critics) finished their 75k steps (23 min).
+mkdir -p runs/rl-offpolicy2
+for env in FisheyeServo ZoomServo; do
+  $V/vsgym train --env vsgym/$env-v0 --algo sac --vec batched --n-envs 4 --seed 0 \
+    --timesteps 200000 --log-folder runs/rl-offpolicy2 --eval-freq 25000 --eval-episodes 20 \
+    --save-freq 25000 --no-progress --set normalize=true --set gradient_steps=2 \
+    --set learning_starts=5000 || true  # stopped by hand at 100k steps
+  $V/python -c "from pathlib import Path; from vsgym.training.train import final_evaluation; \
+final_evaluation(Path('runs/rl-offpolicy2/sac/vsgym-$env-v0_1'), 'vsgym/$env-v0', {}, 100)"
+  $V/vsgym train --env vsgym/$env-v0 --algo tqc --vec batched --n-envs 4 --seed 0 \
+    --timesteps 75000 --log-folder runs/rl-offpolicy2 --eval-freq 25000 --eval-episodes 20 \
+    --save-freq 25000 --no-progress --set normalize=true --set gradient_steps=2 \
+    --set learning_starts=5000 --set policy_kwargs.n_critics=2
+done
+
 $V/python benchmarks/rl_results.py --runs runs/rl runs/rl-zoomfix runs/pix runs/rl-offpolicy \
-  --analytic runs/analytic --json runs/rl/results.json --markdown runs/rl/results.md
+  runs/rl-offpolicy2 --analytic runs/analytic --json runs/rl/results.json --markdown runs/rl/results.md
 $V/vsgym plot runs/rl/ppo runs/rl-zoomfix/ppo --out docs/rl-curves.png

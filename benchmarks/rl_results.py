@@ -31,6 +31,10 @@ def seed_result(run: Path) -> dict:
     args = yaml.safe_load((run / "args.yml").read_text())
     record = json.loads((run / "best_model.json").read_text())
     doc = json.loads((run / "final_evaluation.json").read_text())
+    # a run stopped before its budget has no model.json: its extent is its last evaluation
+    finished = (run / "model.json").is_file()
+    last = max(json.loads((run / "evaluations.json").read_text())["evaluations"],
+               key=lambda e: e["timesteps"])  # fmt: skip
     return {
         "run": str(run),
         "env": args["env"],
@@ -39,9 +43,13 @@ def seed_result(run: Path) -> dict:
         "success_rate": doc["success_rate"],
         "median_translation_mm": 1000 * doc["final_translation_error_m"]["median"],
         "median_steps": (doc["steps_to_converge"] or {}).get("median"),
-        "timesteps": record["timesteps"],  # the run's budget
+        "timesteps": record["timesteps"] if finished else last["timesteps"],  # steps trained
+        # stopped by hand before its budget (record["timesteps"])
+        "stopped": not finished and last["timesteps"] < record["timesteps"],
         "best_at": record["timesteps_trained"],  # the selected checkpoint
-        "wall_time_s": record["wall_time_s"],
+        "wall_time_s": json.loads((run / "model.json").read_text())["wall_time_s"]
+        if finished
+        else last["wall_time_s"],
     }
 
 
@@ -103,6 +111,7 @@ def main() -> None:
                 "median_steps": _median([r["median_steps"] for r in runs]),
                 "timesteps": [r["timesteps"] for r in runs],
                 "wall_time_s": [r["wall_time_s"] for r in runs],
+                "stopped": any(r["stopped"] for r in runs),
                 "runs": runs,
             }
         )
@@ -118,7 +127,8 @@ def main() -> None:
                 f"| `{env}` | {r['algo'].upper()} | {len(r['seeds'])} "
                 f"| {100 * r['success_mean']:.1f} % +- {100 * r['success_std']:.1f} "
                 f"| {_fmt(r['median_translation_mm'], 2)} | {_fmt(r['median_steps'])} "
-                f"| {max(r['timesteps']):,} | {_fmt(float(np.mean(r['wall_time_s'])), 0)} |"
+                f"| {max(r['timesteps']):,}{' (stopped)' if r['stopped'] else ''} "
+                f"| {_fmt(float(np.mean(r['wall_time_s'])), 0)} |"
             )
         for r in (r for r in analytic if r["env"] == env):
             lo, hi = json.loads(r["ci95"]) if isinstance(r["ci95"], str) else r["ci95"]
