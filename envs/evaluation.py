@@ -17,6 +17,7 @@ __all__ = [
     "EvaluationResult",
     "evaluate_policy",
     "run_episode",
+    "border_margin",
     "EPISODES_PER_TASK",
     "wilson_interval",
 ]
@@ -35,6 +36,7 @@ class EpisodeLog:
     uv_star: np.ndarray  # (N, 2)
     focal: np.ndarray  # (T+1,)
     detection_error_px: float = float("nan")  # mean over steps, where the env reports it
+    margin: np.ndarray | None = None  # (T+1,) smallest border margin, ``border_margin``
 
 
 @dataclass
@@ -167,6 +169,26 @@ def run_episode(
     return trace
 
 
+def border_margin(uv: np.ndarray, lost: Sequence[int], size: Sequence[float]) -> float:
+    """The smallest margin of the visible points to the image border, a fraction of its side.
+
+    The smallest of the zoom observation's four margins (``margin_left`` ... ``margin_bottom``
+    of ``vsgym.envs.zoom_control``): min over visible points of u / width, 1 - u / width,
+    v / height, 1 - v / height. 0 where no point is visible.
+
+    Args:
+        uv: (N, 2) pixels of the points (those of ``lost`` are ignored).
+        lost: indices of the points not measured (``info["lost_points"]``).
+        size: (width, height) of the image, px.
+    """
+    visible = np.ones(len(uv), dtype=bool)
+    visible[list(lost)] = False
+    if not visible.any():
+        return 0.0
+    rel = np.asarray(uv, dtype=float)[visible] / np.asarray(size, dtype=float)
+    return float(min(rel.min(), 1.0 - rel.max()))
+
+
 def _run_episodes(
     env: gym.Env,
     policy,
@@ -181,6 +203,8 @@ def _run_episodes(
         trace = run_episode(env, policy, seed + k, on_frame=frame)
         info = trace[-1]
         model = env.unwrapped.nominal_model
+        cam = env.unwrapped.camera
+        size = (cam.width, cam.height)
         logs.append(
             EpisodeLog(
                 seed=seed + k,
@@ -193,6 +217,7 @@ def _run_episodes(
                 focal=np.array([i["focal"] for i in trace]),
                 detection_error_px=_nanmean([i.get("detection_error_px", np.nan) for i in trace])
                 or float("nan"),
+                margin=np.array([border_margin(i["uv"], i["lost_points"], size) for i in trace]),
             )
         )
     return logs

@@ -72,6 +72,7 @@ __all__ = [
     "evaluate_model",
     "final_evaluation",
     "write_records",
+    "training_cost",
     "TrainResult",
     "train",
     "make_env",
@@ -500,6 +501,46 @@ def write_records(
         }
         written.append(write_json(run_dir / f"{name}.json", record))
     return written
+
+
+def training_cost(model: str | os.PathLike) -> dict[str, Any]:
+    """What training the model of ``model`` cost: episodes where its run folder says, else steps.
+
+    Episodes: the rows of the run folder's ``monitor/*.monitor.csv`` beside the zip (every
+    training episode the run ended, the run that made its best and its final model, so
+    both cost the same). Without monitor files (a shipped model, a moved zip), the steps
+    of its record ``<model>.json``: ``budget_timesteps`` of a shipped record, else the
+    ``timesteps_trained`` that ``write_records`` writes (unit "timesteps", not episodes).
+
+    Returns:
+        ``{"what": "training", "value": n, "unit": "episodes" | "timesteps", "source": path}``;
+        value and source None where neither is there.
+    """
+    import json
+
+    path = Path(model)
+    monitors = sorted((path.parent / "monitor").glob("*.monitor.csv"))
+    if monitors:
+        # two header lines (the JSON comment, the column names), then one row per episode
+        rows = [
+            line
+            for m in monitors
+            for line in m.read_text(encoding="utf-8").splitlines()[2:]
+            if line.strip()
+        ]
+        source = str(monitors[0].parent)
+        return {"what": "training", "value": len(rows), "unit": "episodes", "source": source}
+    record = path.with_suffix(".json")
+    steps = None
+    if record.is_file():
+        doc = json.loads(record.read_text(encoding="utf-8"))
+        steps = doc.get("budget_timesteps", doc.get("timesteps_trained"))
+    return {
+        "what": "training",
+        "value": None if steps is None else int(steps),
+        "unit": "timesteps",
+        "source": None if steps is None else str(record),
+    }
 
 
 def final_evaluation(

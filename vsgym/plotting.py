@@ -415,6 +415,7 @@ def plot_zoom_comparison(
     *,
     dt: float,
     tolerance: tuple[float, float],
+    margin_traces: dict[str, np.ndarray] | None = None,
 ) -> Figure:
     """Zoom policies side by side: success, final error, detection error, focal over time.
 
@@ -424,9 +425,12 @@ def plot_zoom_comparison(
         focal_traces: per label, the median focal length (px) at each step.
         dt: seconds per step.
         tolerance: success tolerance (m, deg), drawn on the error panel.
+        margin_traces: per label, the median over episodes of the smallest border margin
+            (fraction of the image side) at each step: a fifth panel (None: none).
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.4), constrained_layout=True)
+    panels = 4 if margin_traces is None else 5
+    fig, axes = plt.subplots(1, panels, figsize=(4.5 * panels, 4.4), constrained_layout=True)
     labels = [r["label"] for r in rows]
     x = np.arange(len(rows))
     # fixed zoom in grey, the agent in green, every rule a colour of its own
@@ -475,16 +479,20 @@ def plot_zoom_comparison(
     axes[2].set_xticks(x, labels, rotation=35, ha="right")
     axes[2].set(ylabel="mean detection error (px)", title="centroid error of the detected discs")
     axes[2].grid(True, axis="y", alpha=0.3)
-    ax = axes[3]
-    for (label, trace), color in zip(focal_traces.items(), colors):
-        ax.plot(
-            np.arange(len(trace)) * dt,
-            trace,
-            color=color,
-            lw=1.2 if "fixed" in label else 2,
-            label=label,
-        )
-    ax.set(xlabel="time (s)", ylabel="focal length (px)", title="median focal length")
-    ax.legend(fontsize=7)
-    ax.grid(True, alpha=0.3)
+    traces = [(axes[3], focal_traces, "focal length (px)", "median focal length")]
+    if margin_traces is not None:
+        title = "median smallest border margin"
+        traces.append((axes[4], margin_traces, "margin (fraction of the image side)", title))
+    for ax, per_label, ylabel, title in traces:
+        for (label, trace), color in zip(per_label.items(), colors):
+            ax.plot(
+                np.arange(len(trace)) * dt,
+                trace,
+                color=color,
+                lw=1.2 if "fixed" in label else 2,
+                label=label,
+            )
+        ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
+        ax.legend(fontsize=7)
+        ax.grid(True, alpha=0.3)
     return fig

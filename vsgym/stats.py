@@ -9,7 +9,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["median_ci", "paired_against", "summarize_evaluation"]
+__all__ = [
+    "median_ci",
+    "paired_against",
+    "paired_median_difference",
+    "summarize_evaluation",
+    "spread",
+]
 
 
 def median_ci(values: Any, rng: np.random.Generator, n_boot: int = 2000) -> list[float]:
@@ -31,9 +37,7 @@ def median_ci(values: Any, rng: np.random.Generator, n_boot: int = 2000) -> list
 
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
-        raise ValueError(
-            f"median_ci needs a non-empty 1-D finite sample, got shape {values.shape}"
-        )
+        raise ValueError(f"median_ci needs a non-empty 1-D finite sample, got shape {values.shape}")
     if isinstance(n_boot, bool) or not isinstance(n_boot, int | np.integer) or n_boot < 1:
         raise ValueError(f"n_boot must be an integer >= 1, got {n_boot!r}")
     if values.size == 1:
@@ -52,7 +56,9 @@ def summarize_evaluation(
     Success rate and its Wilson interval, median final translation (mm) and rotation
     (deg) errors with bootstrap intervals, detection error, median final focal, and the
     steps until both errors are within ``tolerance`` (m, deg), and the per-episode
-    ``successes`` (in seed order, for paired tests such as :func:`paired_against`).
+    ``successes`` and final errors ``final_translation_errors_mm`` and
+    ``final_rotation_errors_deg`` (in seed order, for the paired tests of
+    :func:`paired_against`).
     """
     summary = result.summary()
     final = np.array([e.pose_errors[-1] for e in result.episodes])
@@ -84,18 +90,86 @@ def summarize_evaluation(
         "end_reasons": summary["end_reasons"],
         "seconds": summary["seconds"],
         "successes": [bool(e.success) for e in result.episodes],  # per seed, for pairing
+        "final_translation_errors_mm": [float(1e3 * v) for v in final[:, 0]],
+        "final_rotation_errors_deg": [float(v) for v in final[:, 1]],
     }
 
 
-def paired_against(rows: list[dict[str, Any]], reference: dict[str, Any]) -> None:
+def paired_median_difference(
+    this: Any, reference: Any, rng: np.random.Generator, n_boot: int = 2000
+) -> dict[str, Any]:
+    """The difference of medians ``median(this) - median(reference)`` and its paired interval.
+
+    A paired percentile bootstrap: each of the ``n_boot`` resamples draws episode indices
+    with replacement from ``rng`` and takes the *same* indices in both samples (episode k
+    of both ran on the same seed), so the interval keeps the pairing; the 2.5 and 97.5
+    percentiles of the resampled differences are the 95 % interval. Identical samples
+    give [0, 0].
+
+    Args:
+        this: per-episode values (1-D, finite), in seed order.
+        reference: the reference's values on the same seeds, in the same order.
+        rng: the generator of the resampling (the same state gives the same interval).
+        n_boot: bootstrap resamples (>= 1).
+
+    Returns:
+        ``{"estimate": float, "ci95": [low, high]}``.
+
+    Raises:
+        ValueError: samples of other shapes or lengths, not finite, or ``n_boot`` < 1.
+    """
+    a, b = np.asarray(this, dtype=float), np.asarray(reference, dtype=float)
+    if a.ndim != 1 or a.size == 0 or a.shape != b.shape:
+        raise ValueError(
+            f"a paired difference needs two 1-D samples of one length, got {a.shape} and {b.shape}"
+        )
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("a paired difference needs finite samples")
+    if isinstance(n_boot, bool) or not isinstance(n_boot, int | np.integer) or n_boot < 1:
+        raise ValueError(f"n_boot must be an integer >= 1, got {n_boot!r}")
+    idx = rng.integers(0, a.size, size=(n_boot, a.size))
+    diffs = np.median(a[idx], axis=1) - np.median(b[idx], axis=1)
+    lo, hi = np.percentile(diffs, [2.5, 97.5])
+    return {"estimate": float(np.median(a) - np.median(b)), "ci95": [float(lo), float(hi)]}
+
+
+def spread(values: Any) -> dict[str, Any]:
+    """Mean, population standard deviation (``ddof=0``) and the values of a small sample."""
+    values = [float(v) for v in values]
+    return {"mean": float(np.mean(values)), "std": float(np.std(values)), "values": values}
+
+
+ERROR_DIFFERENCES = {
+    "final_translation_error_mm_difference": "final_translation_errors_mm",
+    "final_rotation_error_deg_difference": "final_rotation_errors_deg",
+}
+"""The keys of ``vs_reference`` that :func:`paired_against` adds with a generator, and the
+per-episode row entries each is computed from."""
+
+
+def paired_against(
+    rows: list[dict[str, Any]],
+    reference: dict[str, Any],
+    rng: np.random.Generator | None = None,
+    n_boot: int = 2000,
+) -> None:
     """Add to each row its paired comparison with ``reference`` on the same seeds.
 
     ``vs_reference`` holds the episodes only the reference won, only this row won, and
-    the exact McNemar p-value (a two-sided binomial test on the discordant pairs).
+    the exact McNemar p-value (a two-sided binomial test on the discordant pairs). With
+    ``rng``, also the paired bootstrap of the median final errors
+    (:func:`paired_median_difference`, this row minus the reference, the same resampled
+    episodes for both): ``final_translation_error_mm_difference`` and
+    ``final_rotation_error_deg_difference``, each ``{"estimate", "ci95"}``.
 
     Args:
-        rows: study rows with a per-seed ``successes`` list (updated in place).
-        reference: the row compared against, with ``label`` and ``successes``.
+        rows: study rows with a per-seed ``successes`` list (updated in place), and with
+            ``rng`` the per-seed ``final_translation_errors_mm`` and
+            ``final_rotation_errors_deg`` of :func:`summarize_evaluation`.
+        reference: the row compared against, with ``label`` and ``successes`` (and the
+            per-seed errors with ``rng``).
+        rng: the generator of the error bootstrap (None: success only).
+        n_boot: bootstrap resamples of each error difference.
 
     Raises:
         ValueError: if a row's seeds do not pair with the reference's (lengths differ).
@@ -118,3 +192,8 @@ def paired_against(rows: list[dict[str, Any]], reference: dict[str, Any]) -> Non
             "this_only": c,
             "mcnemar_p": float(p),
         }
+        if rng is not None:
+            for key, values in ERROR_DIFFERENCES.items():
+                row["vs_reference"][key] = paired_median_difference(
+                    row[values], reference[values], rng, n_boot
+                )

@@ -11,7 +11,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import vsgym.envs  # noqa: F401
 from vsgym.cli import main
 from vsgym.envs.detect import detect_blobs
-from vsgym.envs.evaluation import evaluate_policy, wilson_interval
+from vsgym.envs.evaluation import border_margin, evaluate_policy, wilson_interval
 from vsgym.envs.policies import (
     ZOOM_AGENT_MODEL,
     FixedZoom,
@@ -274,6 +274,41 @@ def test_zoom_study_writes_its_table_and_figure(tmp_path, capsys):
     assert doc["tuning_budget_episodes"] == {"heuristic-zoom": 500}
     assert doc["seeds"] == [20_000, 20_000]
     assert (out / "zoom.png").read_bytes()[:4] == b"\x89PNG"
+    rows = {r["label"]: r for r in doc["rows"]}
+    # the cost: the tuned JSON's budget, 0 for the rules as shipped
+    assert rows[tuned]["cost"] == {"what": "tuning", "value": 500, "unit": "episodes",
+                                   "source": doc["tuned_rules"]}  # fmt: skip
+    assert rows["fixed f=300"]["cost"]["value"] == 0 and doc["learned_summary"] == {}
+    for row in doc["rows"]:  # paired bootstrap of the errors against the best rule
+        v = row["vs_reference"]
+        for key in ("final_translation_error_mm_difference", "final_rotation_error_deg_difference"):
+            assert v[key]["ci95"][0] <= v[key]["estimate"] <= v[key]["ci95"][1]
+        margin = row["median_border_margin"]
+        assert len(margin) == len(row["median_focal_px"]) and 0 <= min(margin) < 0.5
+    ref = rows[doc["rows"][0]["vs_reference"]["reference"]]
+    assert ref["vs_reference"]["final_translation_error_mm_difference"]["ci95"] == [0.0, 0.0]
+    assert "cost 500 ep" in capsys.readouterr().out
     with pytest.raises(SystemExit) as exc:
         main(["study", "zoom", "--policies", "magic-zoom"])
     assert exc.value.code == 2 and "magic-zoom" in capsys.readouterr().err
+
+
+def test_border_margin_is_the_smallest_margin_of_the_visible_points():
+    uv = np.array([[32.0, 120.0], [160.0, 228.0], [400.0, 10.0]])
+    assert border_margin(uv, [2], (320, 240)) == pytest.approx(0.05)  # 12 px of 240, bottom
+    assert border_margin(uv, [0, 1, 2], (320, 240)) == 0.0  # nothing visible
+
+
+def test_the_zoom_figure_has_a_margin_panel():
+    from vsgym.plotting import plot_zoom_comparison
+
+    row = {"label": "rule", "success_rate": 0.5, "success_rate_ci95": [0.2, 0.8],
+           "final_translation_error_mm": {"median": 1.0, "ci95": [0.5, 2.0]},
+           "detection_error_px": 0.1}  # fmt: skip
+    traces = {"rule": np.array([300.0, 600.0])}
+    fig = plot_zoom_comparison([row], traces, dt=0.1, tolerance=(0.002, 0.5))
+    assert len(fig.axes) == 4
+    margins = {"rule": np.array([0.3, 0.1])}
+    fig = plot_zoom_comparison([row], traces, dt=0.1, tolerance=(0.002, 0.5), margin_traces=margins)
+    assert len(fig.axes) == 5 and fig.axes[4].get_title() == "median smallest border margin"
+    np.testing.assert_array_equal(fig.axes[4].lines[0].get_ydata(), [0.3, 0.1])

@@ -141,3 +141,46 @@ def test_a_residual_zoom_model_trains_and_runs_in_the_zoom_study(tmp_path, tiny_
     with pytest.raises(SystemExit) as exc:
         main(["study", "zoom", "--env", ZOOM_TRACK_ID, "--policies", "residual-zoom"])
     assert exc.value.code == 2 and "--residual-model" in capsys.readouterr().err
+
+
+def test_several_residual_models_are_rows_with_a_mean_and_std_and_a_cost(tmp_path, tiny_ppo):
+    """Two tiny models (two training seeds): a row each, their summary, their cost."""
+    from vsgym.cli import main
+    from vsgym.training.train import train
+
+    kwargs = {"horizon": 16, "max_episode_steps": 16, "residual_scale": 0.3}
+    common = dict(log_folder=tmp_path / "logs", eval_freq=128, eval_episodes=1, save_freq=128)
+    models = [
+        train(
+            ID, "ppo", timesteps=128, env_kwargs=kwargs, hyperparams=tiny_ppo, seed=s, **common
+        ).run_dir
+        / "model.zip"
+        for s in (1, 2)
+    ]
+    out = tmp_path / "study.json"
+    argv = ["study", "zoom", "--env", ZOOM_TRACK_ID, "--policies", "zoom-to", "--zoom-to", "900"]
+    argv += ["--episodes", "2", "--residual-model", ",".join(map(str, models))]
+    assert main(argv + ["--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
+    assert [r["label"] for r in rows] == ["zoom to f=900", "residual-zoom-1", "residual-zoom-2"]
+    assert [r["model"] for r in rows[1:]] == [str(m) for m in models]
+    assert doc["models"] == {"residual-zoom": [str(m) for m in models]}
+    assert all(r["vs_reference"]["reference"] == "zoom to f=900" for r in rows)  # learned: never
+    summary = doc["learned_summary"]["residual-zoom"]
+    assert summary["labels"] == ["residual-zoom-1", "residual-zoom-2"]
+    sr = [r["success_rate"] for r in rows[1:]]
+    assert summary["success_rate"] == {"mean": np.mean(sr), "std": np.std(sr), "values": sr}
+    medians = [r["final_translation_error_mm"]["median"] for r in rows[1:]]
+    assert summary["median_final_translation_error_mm"]["std"] == pytest.approx(np.std(medians))
+    assert summary["mcnemar_p"] == [r["vs_reference"]["mcnemar_p"] for r in rows[1:]]
+    # cost: the training episodes of each run's monitor files; a rule as is costs nothing
+    assert rows[0]["cost"]["value"] == 0
+    for row, model in zip(rows[1:], models):
+        episodes = sum(
+            len(f.read_text().splitlines()) - 2 for f in (model.parent / "monitor").iterdir()
+        )
+        assert row["cost"]["unit"] == "episodes" and row["cost"]["value"] == episodes > 0
+    with pytest.raises(SystemExit) as exc:  # the same model twice
+        main(argv[:-1] + [f"{models[0]},{models[0]}"])
+    assert exc.value.code == 2

@@ -544,3 +544,22 @@ def test_normalize_takes_rl_zoo3s_mapping():
         make_config("ppo", {"normalize": {"clip_obs": 5.0}})
     shipped = load_hyperparams("ppo", "vsgym/PinholeServo-v0")
     assert shipped.normalize == {"epsilon": 1e-4}  # constant inputs scaled 100x at most
+
+
+def test_training_cost_counts_the_monitor_episodes_else_the_record_steps(tmp_path):
+    from vsgym.training.train import training_cost
+
+    run = tmp_path / "run"
+    (run / "monitor").mkdir(parents=True)
+    header = '#{"t_start": 0.0, "env_id": "x"}\nr,l,t\n'
+    (run / "monitor" / "0.monitor.csv").write_text(header + "1.0,16,0.1\n2.0,16,0.2\n")
+    (run / "monitor" / "1.monitor.csv").write_text(header + "1.5,16,0.1\n")
+    cost = training_cost(run / "best_model.zip")
+    assert (cost["value"], cost["unit"], cost["what"]) == (3, "episodes", "training")
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    (shipped / "agent.json").write_text(json.dumps({"budget_timesteps": 100_000}))
+    assert training_cost(shipped / "agent.zip")["value"] == 100_000
+    (shipped / "other.json").write_text(json.dumps({"timesteps_trained": 128}))
+    assert training_cost(shipped / "other.zip")["unit"] == "timesteps"
+    assert training_cost(shipped / "none.zip")["value"] is None

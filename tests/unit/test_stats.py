@@ -3,7 +3,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from vsgym.stats import median_ci, paired_against, summarize_evaluation
+from vsgym.stats import (
+    median_ci,
+    paired_against,
+    paired_median_difference,
+    spread,
+    summarize_evaluation,
+)
 
 
 def test_median_ci_is_seeded_and_brackets_the_median():
@@ -39,9 +45,7 @@ def test_median_ci_edge_cases_and_bad_input():
 
 def test_summarize_evaluation_reads_the_episodes():
     def episode(errors, focal, success):
-        return SimpleNamespace(
-            pose_errors=np.array(errors), focal=np.array(focal), success=success
-        )
+        return SimpleNamespace(pose_errors=np.array(errors), focal=np.array(focal), success=success)
 
     episodes = [
         episode([[0.01, 1.0], [0.0005, 0.05], [0.0004, 0.04]], [400, 500, 600], True),
@@ -63,9 +67,56 @@ def test_summarize_evaluation_reads_the_episodes():
     assert row["final_translation_error_mm"]["median"] == np.median([0.4, 10.0])
     assert row["final_focal_px"]["median"] == 525.0 and row["success_rate"] == 0.5
     assert row["successes"] == [True, False]
+    assert row["final_translation_errors_mm"] == pytest.approx([0.4, 10.0])
+    assert row["final_rotation_errors_deg"] == [0.04, 1.0]
 
 
 def test_paired_against_refuses_rows_on_other_seeds():
     ref = {"label": "rule", "successes": [True, False]}
     with pytest.raises(ValueError, match="same seeds"):
         paired_against([{"label": "x", "successes": [True]}], ref)
+
+
+def test_paired_median_difference_has_exact_answers_where_one_exists():
+    rng = np.random.default_rng(0)
+    ref = rng.integers(0, 50, 40).astype(float)
+    # identical errors: every resample's difference is 0
+    assert paired_median_difference(ref, ref, rng) == {"estimate": 0.0, "ci95": [0.0, 0.0]}
+    # a constant shift on every episode: the paired resamples all differ by it exactly
+    assert paired_median_difference(ref + 3.0, ref, rng) == {"estimate": 3.0, "ci95": [3.0, 3.0]}
+    # one episode: the difference itself
+    assert paired_median_difference([5.0], [2.0], rng)["ci95"] == [3.0, 3.0]
+    # seeded, and pairing matters: unpaired noise, the same medians, a wide interval
+    a, b = rng.normal(1.0, 1.0, 200), rng.normal(1.0, 1.0, 200)
+    got = paired_median_difference(a, b, np.random.default_rng(7))
+    assert got == paired_median_difference(a, b, np.random.default_rng(7))
+    assert got["ci95"][0] < got["estimate"] < got["ci95"][1]
+    for bad in (([1.0, 2.0], [1.0]), ([], []), ([1.0, np.nan], [1.0, 2.0])):
+        with pytest.raises(ValueError, match="paired difference"):
+            paired_median_difference(*bad, rng)
+    with pytest.raises(ValueError, match="n_boot"):
+        paired_median_difference([1.0], [1.0], rng, n_boot=0)
+
+
+def test_paired_against_adds_the_error_bootstrap_with_a_generator():
+    ref = {"label": "rule", "successes": [True, True, False],
+           "final_translation_errors_mm": [1.0, 2.0, 3.0],
+           "final_rotation_errors_deg": [0.1, 0.2, 0.3]}  # fmt: skip
+    worse = {**ref, "label": "agent", "final_translation_errors_mm": [2.0, 3.0, 4.0]}
+    paired_against([ref, worse], ref, np.random.default_rng(0))
+    assert ref["vs_reference"]["final_translation_error_mm_difference"] == {
+        "estimate": 0.0,
+        "ci95": [0.0, 0.0],
+    }
+    v = worse["vs_reference"]
+    assert v["final_translation_error_mm_difference"] == {"estimate": 1.0, "ci95": [1.0, 1.0]}
+    assert v["final_rotation_error_deg_difference"] == {"estimate": 0.0, "ci95": [0.0, 0.0]}
+    assert v["mcnemar_p"] == 1.0
+    plain = {"label": "x", "successes": [True, True, False]}
+    paired_against([plain], ref)  # no generator: success only, as before
+    assert set(plain["vs_reference"]) == {"reference", "reference_only", "this_only",
+                                          "mcnemar_p"}  # fmt: skip
+
+
+def test_spread_is_the_population_std():
+    assert spread([0.0, 1.0]) == {"mean": 0.5, "std": 0.5, "values": [0.0, 1.0]}

@@ -18,6 +18,7 @@ ENV_ID = "vsgym/ZoomControl-v0"
 ZOOM_ENV_IDS = ("vsgym/ZoomControl-v0", "vsgym/ZoomTrack-v0")
 """``vsgym.envs.ZOOM_ENV_IDS``, written out (as ``DEFAULT_POLICIES``; a test keeps them equal)."""
 TEST_SEED = 20_000
+"""First held-out seed: training uses seeds below ``vsgym.training.train.EVAL_SEED``."""
 DEFAULT_POLICIES = (
     "fixed-zoom",
     "zoom-to",
@@ -48,7 +49,8 @@ def shipped_rules() -> Path | None:
 
 WIDE_BAND = {"size_band": (0.6, 0.7), "zoom_in_margin": 0.1, "gain": 3.0}
 """A ``BorderSizeZoom`` setting that keeps the target large (the shipped band is 0.3-0.5)."""
-"""First held-out seed: training uses seeds below ``vsgym.training.train.EVAL_SEED``."""
+LEARNED = ("zoom-agent", "residual-zoom")
+"""The learned policies: their rows are compared with the best rule, never chosen as it."""
 
 
 def _focals(text: str) -> list[float]:
@@ -63,6 +65,65 @@ def _focals(text: str) -> list[float]:
     return values
 
 
+def _models(text: str) -> list[Path]:
+    """A model zip or a comma list of them (e.g. one per training seed)."""
+    paths = [Path(v.strip()) for v in text.split(",") if v.strip()]
+    if not paths:
+        raise argparse.ArgumentTypeError(f"give a model zip or a comma list of zips, got {text!r}")
+    if len(set(paths)) != len(paths):
+        raise argparse.ArgumentTypeError(f"a model is given twice in {text!r}")
+    return paths
+
+
+def learned_labels(kind: str, count: int) -> list[str]:
+    """Row labels of ``count`` models of a learned kind: the kind for one, else kind-1, ...
+
+    As ``vsgym study robustness-learned`` names several models of a kind.
+    """
+    return [kind] if count == 1 else [f"{kind}-{i}" for i in range(1, count + 1)]
+
+
+def _median_trace(traces: list) -> list[float]:
+    """The median over episodes at each step; an episode that ended early keeps its last value."""
+    import numpy as np
+
+    n = max(len(t) for t in traces)
+    padded = [np.concatenate([t, np.full(n - len(t), t[-1])]) for t in traces]
+    return [float(v) for v in np.median(padded, axis=0)]
+
+
+def _cost_text(cost: dict) -> str:
+    """A row's cost for the printed table: ``500 ep``, ``100000 steps`` or ``?``."""
+    if cost["value"] is None:
+        return "?"
+    return f"{cost['value']} {'ep' if cost['unit'] == 'episodes' else 'steps'}"
+
+
+def _learned_summary(rows: list[dict], kind: str) -> dict | None:
+    """Mean ± population std over the models of one learned kind (None: under two models)."""
+    from vsgym.stats import spread
+
+    mine = [r for r in rows if r["policy"] == kind]
+    if len(mine) < 2:
+        return None
+    return {
+        "labels": [r["label"] for r in mine],
+        "models": [r["model"] for r in mine],
+        "std": "population (ddof=0)",
+        "success_rate": spread(r["success_rate"] for r in mine),
+        "median_final_translation_error_mm": spread(
+            r["final_translation_error_mm"]["median"] for r in mine
+        ),
+        "median_final_rotation_error_deg": spread(
+            r["final_rotation_error_deg"]["median"] for r in mine
+        ),
+        "mcnemar_p": [
+            r["vs_reference"]["mcnemar_p"] if "vs_reference" in r else None for r in mine
+        ],  # fmt: skip
+        "cost": [r["cost"] for r in mine],
+    }
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``zoom`` study."""
     p = sub.add_parser(
@@ -74,8 +135,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"agent on {ENV_ID} (rendered "
         f"images) over the same held-out seeds: "
         "success rate (95 % Wilson interval), median final translation and rotation error "
-        "(95 % bootstrap interval), mean detection error, steps to reach the tolerance. "
-        "Needs the [envs,train] extras.",
+        "(95 % bootstrap interval), mean detection error, steps to reach the tolerance, the "
+        "cost (episodes used to tune or train); every row paired with the best rule on the "
+        "same seeds: exact McNemar on success, paired bootstrap of the difference of median "
+        "final errors. Several models of a learned kind (--model a.zip,b.zip,c.zip: e.g. "
+        "three training seeds) are zoom-agent-1, zoom-agent-2, ... with a summary of their "
+        "mean ± std. Needs the [envs,train] extras.",
     )
     p.add_argument(
         "--env",
@@ -94,7 +159,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=[1200.0],
         help="zoom-to focals: start at the widest focal, zoom there, hold",
     )
-    p.add_argument("--model", type=Path, default=None, help="agent zip (default: the shipped)")
+    p.add_argument(
+        "--model",
+        type=_models,
+        default=None,
+        help="agent zip, or a comma list of zips (e.g. one per training seed: zoom-agent-1, "
+        "zoom-agent-2, ... with their mean ± std; default: the shipped agent)",
+    )
     p.add_argument(
         "--policies",
         default=",".join(DEFAULT_POLICIES),
@@ -103,11 +174,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--residual-model",
-        type=Path,
+        type=_models,
         default=None,
-        help="a model zip trained on a residual zoom env (vsgym/ZoomTrackResidual-v0): the "
-        "residual-zoom row, its rule and scale read from the model's record; it runs on "
-        "--env itself, on the same seeds",
+        help="a model zip trained on a residual zoom env (vsgym/ZoomTrackResidual-v0), or a "
+        "comma list of them (residual-zoom-1, ...): the residual-zoom row, its rule and "
+        "scale read from the model's record; it runs on --env itself, on the same seeds",
     )
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for zoom.png")
@@ -215,38 +286,57 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(
                 f"--tuned {tuned_path}: not a `vsgym study zoom --tune` file ({exc})"
             ) from None
-    cases: list[tuple[str, str, dict, dict]] = []  # label, policy, env and policy kwargs
+    from vsgym.envs.policies import ZOOM_AGENT_MODEL
+    from vsgym.training.train import training_cost
+
+    models = {  # per learned kind in --policies, its models
+        kind: list(given or ([ZOOM_AGENT_MODEL] if kind == "zoom-agent" else []))
+        for kind, given in (("zoom-agent", args.model), ("residual-zoom", args.residual_model))
+        if kind in names
+    }
+    # label, policy, env kwargs, policy kwargs, model, cost
+    cases: list[tuple[str, str, dict, dict, Path | None, dict]] = []
+    free = {"what": "none", "value": 0, "unit": "episodes", "source": None}
     for name in names:
         if name in tuned:
-            cases.append((f"{name} (tuned)", name, {}, tuned[name]["params"]))
+            cost = {"what": "tuning", "value": int(tuned[name]["budget_episodes"]),
+                    "unit": "episodes", "source": str(tuned_path)}  # fmt: skip
+            cases.append((f"{name} (tuned)", name, {}, tuned[name]["params"], None, cost))
             if args.tuned_only:
                 continue
         if name == "fixed-zoom":
-            cases += [(f"fixed f={f:g}", name, {"initial_focal": f}, {}) for f in args.focals]
+            cases += [
+                (f"fixed f={f:g}", name, {"initial_focal": f}, {}, None, free) for f in args.focals
+            ]
         elif name == "zoom-to":
-            cases += [(f"zoom to f={f:g}", name, {}, {"focal": f}) for f in args.zoom_to]
+            cases += [
+                (f"zoom to f={f:g}", name, {}, {"focal": f}, None, free) for f in args.zoom_to
+            ]
         elif name == "heuristic-zoom":
-            cases += [(name, name, {}, {}), ("heuristic, band 0.6-0.7", name, {}, WIDE_BAND)]
+            cases += [
+                (name, name, {}, {}, None, free),
+                ("heuristic, band 0.6-0.7", name, {}, WIDE_BAND, None, free),
+            ]
+        elif name in models:
+            labels = learned_labels(name, len(models[name]))
+            cases += [
+                (label, name, {}, {}, m, training_cost(m)) for label, m in zip(labels, models[name])
+            ]
         else:
-            cases.append((name, name, {}, {}))
+            cases.append((name, name, {}, {}, None, free))
     if args.tuned_only and not tuned:
         raise ValueError("--tuned-only needs tuned rules (--tuned FILE)")
     from vsgym.envs.servo_env import env_parts
 
-    models = {"zoom-agent": args.model, "residual-zoom": args.residual_model}
-    for name in set(models) & set(names):  # the model loads and fits the env before any episode
-        check_env_policy(env_id, {}, make_policy(name, env_id, model=models[name]))
+    for name, paths in models.items():  # each model loads and fits the env before any episode
+        for m in paths:
+            check_env_policy(env_id, {}, make_policy(name, env_id, model=m))
     _, task = env_parts(env_id)  # the task's tolerances, no PyBullet client
     tolerance = (task.success_translation, float(np.rad2deg(task.success_rotation)))
-    rows, focal_traces = [], {}
+    rows, focal_traces, margin_traces = [], {}, {}
     rng = np.random.default_rng(0)  # bootstrap resampling only
-    for label, name, kwargs, policy_kwargs in cases:
-        policy = make_policy(
-            name,
-            env_id,
-            model=models.get(name),
-            policy_kwargs=policy_kwargs,
-        )
+    for label, name, kwargs, policy_kwargs, model, cost in cases:
+        policy = make_policy(name, env_id, model=model, policy_kwargs=policy_kwargs)
         result = evaluate_policy(
             env_id,
             policy,
@@ -258,10 +348,15 @@ def run(args: argparse.Namespace) -> int:
         )
         row = summarize_evaluation(result, tolerance, rng)
         row["label"] = label
+        row["policy"] = name
         row["policy_kwargs"] = policy_kwargs
+        row["model"] = None if model is None else str(model)
+        row["cost"] = cost
         rows.append(row)
-        focal_traces[label] = np.median([e.focal for e in result.episodes], axis=0)
+        focal_traces[label] = _median_trace([e.focal for e in result.episodes])
         row["median_focal_px"] = focal_traces[label]  # per step, the figure's trace
+        margin_traces[label] = _median_trace([e.margin for e in result.episodes])
+        row["median_border_margin"] = margin_traces[label]  # per step, the figure's trace
         ci = row["success_rate_ci95"]
         print(
             f"{label:>24}: success {100 * row['success_rate']:5.1f} % "
@@ -269,24 +364,47 @@ def run(args: argparse.Namespace) -> int:
             f"{row['final_translation_error_mm']['median']:.2f} mm "
             f"{row['final_rotation_error_deg']['median']:.3f} deg (median)  detection "
             f"{row['detection_error_px'] or float('nan'):.3f} px  final f "
-            f"{row['final_focal_px']['median']:.0f} px"
+            f"{row['final_focal_px']['median']:.0f} px  cost {_cost_text(cost)}"
         )
-    rules = [r for r in rows if r["label"] not in models]  # the learned rows
+    rules = [r for r in rows if r["policy"] not in LEARNED]
     tuning = {n: tuned[n]["budget_episodes"] for n in tuned if n in names}
     if rules:  # every row against the best rule, on the same seeds
         best = max(rules, key=lambda r: r["success_rate"])
-        paired_against(rows, best)
-        print(f"paired against the best rule ({best['label']}), exact McNemar:")
+        paired_against(rows, best, np.random.default_rng(1))
+        print(
+            f"paired against the best rule ({best['label']}): exact McNemar on success; "
+            "median final error minus the rule's, paired bootstrap 95 % CI:"
+        )
         for row in rows:
             v = row["vs_reference"]
+            dt_, dr = (v["final_translation_error_mm_difference"],
+                       v["final_rotation_error_deg_difference"])  # fmt: skip
             print(
                 f"{row['label']:>24}: rule only {v['reference_only']:3d}, this only "
-                f"{v['this_only']:3d}, p = {v['mcnemar_p']:.2g}"
+                f"{v['this_only']:3d}, p = {v['mcnemar_p']:.2g}; "
+                f"{dt_['estimate']:+.2f} mm [{dt_['ci95'][0]:+.2f}, {dt_['ci95'][1]:+.2f}], "
+                f"{dr['estimate']:+.3f} deg [{dr['ci95'][0]:+.3f}, {dr['ci95'][1]:+.3f}]"
             )
+    summaries = {k: m for k in models if (m := _learned_summary(rows, k)) is not None}
+    for kind, m in summaries.items():
+        sr, t, r = (m["success_rate"], m["median_final_translation_error_mm"],
+                    m["median_final_rotation_error_deg"])  # fmt: skip
+        ps = ", ".join("-" if p is None else f"{p:.2g}" for p in m["mcnemar_p"])
+        head = f"{kind} ({len(m['labels'])} models)"
+        print(
+            f"{head:>24}: success "
+            f"{100 * sr['mean']:.1f} ± {100 * sr['std']:.1f} %  final {t['mean']:.2f} ± "
+            f"{t['std']:.2f} mm {r['mean']:.3f} ± {r['std']:.3f} deg (mean ± population std "
+            f"of the medians)  McNemar p {ps}"
+        )
     doc = {
         "env": env_id,
         "tuned_rules": None if tuned_path is None else str(tuned_path),
-        "residual_model": None if args.residual_model is None else str(args.residual_model),
+        "residual_model": None
+        if args.residual_model is None
+        else ",".join(str(m) for m in args.residual_model),
+        "models": {kind: [str(m) for m in paths] for kind, paths in models.items()},
+        "learned_summary": summaries,
         "tuning_budget_episodes": tuning,
         "episodes": args.episodes,
         "seeds": [args.seed, args.seed + args.episodes - 1],
@@ -298,6 +416,8 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         from vsgym.plotting import plot_zoom_comparison
 
-        fig = plot_zoom_comparison(rows, focal_traces, dt=1.0 / 30.0, tolerance=tolerance)
+        fig = plot_zoom_comparison(
+            rows, focal_traces, dt=1.0 / 30.0, tolerance=tolerance, margin_traces=margin_traces
+        )
         print(f"figure: {save_figure(fig, Path(args.out) / 'zoom.png', dpi=110)}")
     return 0
