@@ -53,6 +53,15 @@ vsgym/ResidualServoErrorGain-v0: &residual
 vsgym/ResidualServo-v0:
   <<: *residual
 
+# the varying-plant residual ids (issue 13): the residual recipe; 60k steps fit 30 min at
+# the 40-70 steps/s of 2 shared cores (benchmarks/residual_plant.sh stopped one at 40k)
+vsgym/ResidualServoTahri6-v0: &residual_plant
+  <<: *residual
+  n_timesteps: 60000
+
+vsgym/ResidualServoMalis7-v0:
+  <<: *residual_plant
+
 # the pixel env: a CNN on 84x84x3 images; a smaller buffer (50k transitions, about
 # 2 GB with the next observations)
 vsgym/PinholeServoPixels-v0:

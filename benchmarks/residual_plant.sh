@@ -1,0 +1,90 @@
+#!/usr/bin/env bash
+# Issue 13's learned policies on the varying-plant ids, as run on 15 Dec 2026 (2 shared
+# cores, two jobs at a time): residual PPO on the best analytic base of each non-planar
+# target (chosen on training seeds 0-99, zero correction: it/current/constant on tahri6,
+# 99 %; points/current/constant on malis7, 100 %), 3 training seeds each; residuals on the
+# other bases and pure RL (no base, the same observation, MLP and budget), then the
+# held-out evaluations and the maps of docs/reproductions/residual-rl.md.
+#
+#   bash benchmarks/residual_plant.sh        (from the repository root, with make .venv/.dev)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+V=.venv/bin
+OUT=runs/i13
+mkdir -p $OUT/select
+
+# the choice of the base: every constant-depth variant on training seeds 0-99 (SKIP_SELECT=1:
+# already done)
+[ -n "${SKIP_SELECT:-}" ] || for t in Tahri6 Malis7; do
+  for v in points/current/constant points/mean/constant sdelta/current/constant it/current/constant; do
+    IFS=/ read -r f i d <<< "$v"
+    $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 100 --seed 0 \
+      --env-kwargs base=$f base_interaction=$i base_depth=$d --json $OUT/select/$t-$f-$i-$d.json
+  done
+done
+
+T6="--env vsgym/ResidualServoTahri6-v0"
+M7="--env vsgym/ResidualServoMalis7-v0"
+COMMON="--algo ppo --eval-freq 50000 --eval-episodes 20 --save-freq 50000 --no-progress"
+{
+  for seed in 0 1 2; do
+    echo "$T6 --env-kwargs base=it base_interaction=current base_depth=constant --seed $seed --log-folder $OUT/tahri6-it-constant"
+    echo "$M7 --env-kwargs base=points base_interaction=current base_depth=constant --seed $seed --log-folder $OUT/malis7-points-constant"
+  done
+  for seed in 0 1 2; do
+    echo "$T6 --env-kwargs base=none residual_scale=1.0 --seed $seed --log-folder $OUT/tahri6-rl"
+  done
+  echo "$T6 --env-kwargs base=sdelta base_interaction=current base_depth=constant --seed 0 --log-folder $OUT/tahri6-sdelta-constant"
+  echo "$T6 --env-kwargs base=invariant base_interaction=current base_depth=estimated --seed 0 --log-folder $OUT/tahri6-invariant-estimated"
+} | xargs -P 2 -I{} sh -c "nice $V/vsgym train {} $COMMON"
+# one other algorithm: SAC on tahri6's best base (sac.yml's residual recipe; it ran beside
+# the two jobs above at about 40 steps/s and was stopped at its 40k checkpoint, 17 min, then
+# its best model evaluated on the test seeds as vsgym train does at the end)
+$V/vsgym train $T6 --algo sac --env-kwargs base=it base_interaction=current base_depth=constant \
+  --seed 0 --log-folder $OUT/tahri6-it-constant-sac --eval-freq 20000 --eval-episodes 20 \
+  --save-freq 20000 --no-progress || true  # stopped by hand at 40k steps
+$V/python -c "from pathlib import Path; from vsgym.training.train import final_evaluation; \
+final_evaluation(Path('$OUT/tahri6-it-constant-sac/sac/vsgym-ResidualServoTahri6-v0_1'), \
+'vsgym/ResidualServoTahri6-v0', dict(base='it', base_interaction='current', base_depth='constant'), 100)"
+
+# the bases alone (zero correction) on the learned policies' test seeds 20000-20099
+mkdir -p $OUT/heldout
+for tv in Tahri6:it/current/constant Tahri6:sdelta/current/constant Tahri6:points/current/constant \
+          Tahri6:invariant/current/estimated Malis7:points/current/constant; do
+  t=${tv%%:*}; IFS=/ read -r f i d <<< "${tv#*:}"
+  $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 100 --seed 20000 \
+    --env-kwargs base=$f base_interaction=$i base_depth=$d --json $OUT/heldout/$t-$f-$i-$d.json
+done
+
+# held-out maps in the training box (seeds 20000-20009 per cell), the depth direction the
+# worst unbalanced vertex (the rule of the env's draws). The same study with
+# --variants $VARIANTS --select-episodes 50 (the best single variant on training seeds
+# and the envelope) was stopped at 156 and 99 of its 225 tasks (21 and 13 min, its
+# failing variants run 300 steps an episode); its cache (.<json>.tasks) holds the finished
+# tasks, and the run below (--resume) took the analytic and residual cells from it.
+VARIANTS=points/current/constant,points/mean/constant,sdelta/current/constant,it/current/constant,points/current/estimated
+models() { ls $OUT/$1/ppo/*/best_model.zip | paste -sd, -; }
+mkdir -p $OUT/maps
+for tb in "Tahri6 tahri6-it-constant it/current/constant" "Malis7 malis7-points-constant points/current/constant"; do
+  read -r t folder base <<< "$tb"
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
+    --residual-model "$(models $folder)" --controller $base \
+    --x focal:-0.6:0.6 --y depthdist:-0.4:0.4 --depth-imbalance 0.25 \
+    --grid 5 --episodes-per-cell 10 --json $OUT/maps/${t,,}-box.json --out $OUT/maps/${t,,}-box --resume
+done
+# (pure RL is judged on its 100 held-out episodes, final_evaluation.json: its map would cost
+# 300 steps per episode)
+
+# out of the training box: every range x 1.5 (error_scale), the same 100 test seeds
+mkdir -p $OUT/ood
+for tb in "Tahri6 tahri6-it-constant it current constant" "Malis7 malis7-points-constant points current constant"; do
+  read -r t folder f i d <<< "$tb"
+  $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 100 --seed 20000 \
+    --env-kwargs base=$f base_interaction=$i base_depth=$d error_scale=1.5 --json $OUT/ood/$t-base.json
+  for k in 1 2 3; do
+    $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller model --episodes 100 --seed 20000 \
+      --model $OUT/$folder/ppo/vsgym-ResidualServo$t-v0_$k/best_model.zip \
+      --env-kwargs base=$f base_interaction=$i base_depth=$d error_scale=1.5 \
+      --json $OUT/ood/$t-residual-$k.json
+  done
+done
