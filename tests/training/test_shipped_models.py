@@ -98,3 +98,26 @@ def test_evaluate_notes_when_a_model_runs_on_another_env_than_its_record(capsys)
     assert "note: its record says it was trained on vsgym/ZoomControlFast-v0" in (
         capsys.readouterr().out
     )
+
+
+def test_evaluate_runs_a_model_with_the_env_kwargs_of_its_record(tmp_path, capsys):
+    from vsgym.cli import main
+
+    # pure RL's model, recorded as trained on the residual id with base=none
+    zip_path = tmp_path / "rl.zip"
+    zip_path.write_bytes(shipped_model("rl").read_bytes())
+    record = json.loads(shipped_model("rl").with_suffix(".json").read_text())
+    record.pop("base_env_id", None)
+    record["env_id"] = RESIDUAL_ENV_ID
+    zip_path.with_suffix(".json").write_text(json.dumps(record))
+    out_json = tmp_path / "eval.json"
+    common = ["evaluate", "--env", RESIDUAL_ENV_ID, "--model", str(zip_path), "--episodes", "1"]
+    assert main(common + ["--json", str(out_json)]) == 0
+    out = capsys.readouterr().out
+    assert "env_kwargs from the model's record: {'base': 'none', 'residual_scale': 1.0}" in out
+    assert "note:" not in out
+    summary = json.loads(out_json.read_text())
+    assert summary["env_kwargs"] == {"base": "none", "residual_scale": 1.0}
+    # a recorded argument overridden on the command line runs, and is said
+    assert main(common + ["--env-kwargs", "residual_scale=0.5"]) == 0
+    assert "note: its record says" in capsys.readouterr().out

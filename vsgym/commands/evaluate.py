@@ -99,7 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         help="an SB3 model zip (implies --controller model), or the zip of zoom-agent "
-        "(default: the shipped one)",
+        "(default: the shipped one); on the env it was trained on, the env_kwargs of its "
+        "record (ZIP.json) apply, under --env-kwargs",
     )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
@@ -153,6 +154,11 @@ def run(args: argparse.Namespace) -> int:
         policy_kwargs=dict(args.policy_kwargs),
     )
     env_kwargs = dict(args.env_kwargs)
+    recorded = _trained_on(policy.path) if isinstance(policy, ModelPolicy) else None
+    if recorded is not None and recorded[0] == args.env and recorded[1]:
+        # the env it was trained on is gym.make(id, **its env_kwargs): yours override them
+        env_kwargs = {**recorded[1], **env_kwargs}
+        print(f"env_kwargs from the model's record: {recorded[1]} (yours override them)")
     if args.episodes_per_task is not None and args.episodes_per_task <= 0:
         raise ValueError(f"--episodes-per-task must be > 0, got {args.episodes_per_task}")
     # one env with these arguments and the policy's model, before any task
@@ -182,15 +188,14 @@ def run(args: argparse.Namespace) -> int:
     )
     if isinstance(policy, ModelPolicy):
         print(f"  model: {policy.path} ({policy.algorithm})")
-        trained_on = _trained_on(policy.path)
         missing = object()
-        if trained_on is not None and (  # another env, or a training argument changed
-            trained_on[0] != args.env
-            or any(env_kwargs.get(k, missing) != v for k, v in trained_on[1].items())
+        if recorded is not None and (  # another env, or a training argument overridden
+            recorded[0] != args.env
+            or any(env_kwargs.get(k, missing) != v for k, v in recorded[1].items())
         ):
             print(
-                f"  note: its record says it was trained on {trained_on[0]} with env_kwargs "
-                f"{trained_on[1]}; this evaluation ran {args.env} with {env_kwargs}"
+                f"  note: its record says it was trained on {recorded[0]} with env_kwargs "
+                f"{recorded[1]}; this evaluation ran {args.env} with {env_kwargs}"
             )
     if args.json is not None:
         write_json(args.json, summary)
