@@ -312,3 +312,24 @@ def test_the_zoom_figure_has_a_margin_panel():
     fig = plot_zoom_comparison([row], traces, dt=0.1, tolerance=(0.002, 0.5), margin_traces=margins)
     assert len(fig.axes) == 5 and fig.axes[4].get_title() == "median smallest border margin"
     np.testing.assert_array_equal(fig.axes[4].lines[0].get_ydata(), [0.3, 0.1])
+
+
+def test_study_zoom_groups_models_by_algorithm(tmp_path):
+    from vsgym.commands.zoom_study import model_groups
+
+    paths = []
+    for i, algo in enumerate(["ppo", "sac", "ppo"]):
+        path = tmp_path / f"m{i}.zip"
+        path.write_bytes(b"")  # the record names the algorithm; the zip is not read
+        path.with_suffix(".json").write_text(json.dumps({"algo": algo}))
+        paths.append(path)
+    assert model_groups("zoom-agent", paths) == [
+        ("zoom-agent-ppo-1", "zoom-agent-ppo"),
+        ("zoom-agent-sac", "zoom-agent-sac"),
+        ("zoom-agent-ppo-2", "zoom-agent-ppo"),
+    ]
+    # one algorithm: the kind itself is the group (its mean ± std over training seeds)
+    assert model_groups("zoom-agent", [paths[0], paths[2]]) == [
+        ("zoom-agent-1", "zoom-agent"),
+        ("zoom-agent-2", "zoom-agent"),
+    ]

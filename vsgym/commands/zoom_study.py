@@ -83,6 +83,26 @@ def learned_labels(kind: str, count: int) -> list[str]:
     return [kind] if count == 1 else [f"{kind}-{i}" for i in range(1, count + 1)]
 
 
+def model_groups(kind: str, paths: list[Path]) -> list[tuple[str, str]]:
+    """(row label, group) per model of a learned kind; one group per algorithm among them.
+
+    Models of one algorithm are one group, the kind (its mean ± std over training seeds);
+    models of several algorithms are grouped by it, e.g. zoom-agent-ppo-1, zoom-agent-sac.
+    """
+    from vsgym.training.algorithms import algorithm_of_model
+
+    algos = [algorithm_of_model(m) for m in paths]
+    if len(set(algos)) == 1:
+        return [(label, kind) for label in learned_labels(kind, len(paths))]
+    out: list[tuple[str, str] | None] = [None] * len(paths)
+    for algo in dict.fromkeys(algos):
+        group = f"{kind}-{algo}"
+        mine = [i for i, a in enumerate(algos) if a == algo]
+        for i, label in zip(mine, learned_labels(group, len(mine))):
+            out[i] = (label, group)
+    return out  # type: ignore[return-value]
+
+
 def _median_trace(traces: list) -> list[float]:
     """The median over episodes at each step; an episode that ended early keeps its last value."""
     import numpy as np
@@ -99,11 +119,11 @@ def _cost_text(cost: dict) -> str:
     return f"{cost['value']} {'ep' if cost['unit'] == 'episodes' else 'steps'}"
 
 
-def _learned_summary(rows: list[dict], kind: str) -> dict | None:
-    """Mean ± population std over the models of one learned kind (None: under two models)."""
+def _learned_summary(rows: list[dict], group: str) -> dict | None:
+    """Mean ± population std over the models of one learned group (None: under two models)."""
     from vsgym.stats import spread
 
-    mine = [r for r in rows if r["policy"] == kind]
+    mine = [r for r in rows if r.get("group") == group]
     if len(mine) < 2:
         return None
     return {
@@ -164,7 +184,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=_models,
         default=None,
         help="agent zip, or a comma list of zips (e.g. one per training seed: zoom-agent-1, "
-        "zoom-agent-2, ... with their mean ± std; default: the shipped agent)",
+        "zoom-agent-2, ... with their mean ± std; models of several algorithms are grouped "
+        "by it: zoom-agent-ppo-1, zoom-agent-sac, ...; default: the shipped agent)",
     )
     p.add_argument(
         "--policies",
@@ -297,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
     # label, policy, env kwargs, policy kwargs, model, cost
     cases: list[tuple[str, str, dict, dict, Path | None, dict]] = []
     free = {"what": "none", "value": 0, "unit": "episodes", "source": None}
+    groups: dict[str, str] = {}  # learned row label -> its group (kind, or kind-algorithm)
     for name in names:
         if name in tuned:
             cost = {"what": "tuning", "value": int(tuned[name]["budget_episodes"]),
@@ -318,10 +340,9 @@ def run(args: argparse.Namespace) -> int:
                 ("heuristic, band 0.6-0.7", name, {}, WIDE_BAND, None, free),
             ]
         elif name in models:
-            labels = learned_labels(name, len(models[name]))
-            cases += [
-                (label, name, {}, {}, m, training_cost(m)) for label, m in zip(labels, models[name])
-            ]
+            for (label, group), m in zip(model_groups(name, models[name]), models[name]):
+                groups[label] = group
+                cases.append((label, name, {}, {}, m, training_cost(m)))
         else:
             cases.append((name, name, {}, {}, None, free))
     if args.tuned_only and not tuned:
@@ -351,6 +372,8 @@ def run(args: argparse.Namespace) -> int:
         row["policy"] = name
         row["policy_kwargs"] = policy_kwargs
         row["model"] = None if model is None else str(model)
+        if label in groups:
+            row["group"] = groups[label]
         row["cost"] = cost
         rows.append(row)
         focal_traces[label] = _median_trace([e.focal for e in result.episodes])
@@ -385,7 +408,9 @@ def run(args: argparse.Namespace) -> int:
                 f"{dt_['estimate']:+.2f} mm [{dt_['ci95'][0]:+.2f}, {dt_['ci95'][1]:+.2f}], "
                 f"{dr['estimate']:+.3f} deg [{dr['ci95'][0]:+.3f}, {dr['ci95'][1]:+.3f}]"
             )
-    summaries = {k: m for k in models if (m := _learned_summary(rows, k)) is not None}
+    summaries = {
+        g: m for g in dict.fromkeys(groups.values()) if (m := _learned_summary(rows, g)) is not None
+    }
     for kind, m in summaries.items():
         sr, t, r = (m["success_rate"], m["median_final_translation_error_mm"],
                     m["median_final_rotation_error_deg"])  # fmt: skip
