@@ -38,6 +38,11 @@ vsgym/ZoomControlFast-v0: &zoom
 vsgym/ZoomControl-v0:
   <<: *zoom
 
+# the moving target: rendered steps (~60 steps/s with SAC's updates) bound it to 30 min
+vsgym/ZoomTrack-v0:
+  <<: *zoom
+  n_timesteps: 60000
+
 # residual RL on the points controller (tried, not shipped: 71 steps/s on the 2-core machine)
 vsgym/ResidualServoErrorGain-v0: &residual
   <<: *default
