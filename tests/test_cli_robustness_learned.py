@@ -151,6 +151,9 @@ def test_tiny_study_with_variants_reports_the_best_and_the_envelope(tmp_path, ca
     assert "best analytic on 3 training episodes" in out
     assert "of the envelope cells" in out or "residual vs envelope" in out
     data = json.loads(js.read_text())
+    for name, success in data["variants"]["success"].items():  # each variant's region, printed
+        cells = int((np.asarray(success) >= 0.9).sum())
+        assert f"{name:<28} {cells:>3d} cells >= 90 %" in out
     assert data["controller"] == "points/current/constant"
     kwargs = data["policies"][0]["env_kwargs"]
     assert (kwargs["base"], kwargs["base_interaction"], kwargs["base_depth"]) == (

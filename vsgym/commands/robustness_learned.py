@@ -192,6 +192,13 @@ def _cmd(args: argparse.Namespace) -> int:
             f"{top['success_rate']:.0%}; envelope over {len(summary['variants']['names'])} "
             "variants"
         )
+        import numpy as np
+
+        trained = {r["variant"]: r["success_rate"] for r in sel["ranking"]}
+        for name, success in summary["variants"]["success"].items():  # each variant's region
+            cells = int((np.asarray(success) >= table["threshold"]).sum())
+            print(f"    {name:<28} {cells:>3d} cells >= 90 %; training success "
+                  f"{trained[name]:.0%}")  # fmt: skip
     for kind, refs in table.get("comparisons", {}).items():
         for ref, cmp in refs.items():
             if cmp["contains_reference"] is None:
