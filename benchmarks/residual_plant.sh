@@ -57,21 +57,30 @@ for tv in Tahri6:it/current/constant Tahri6:sdelta/current/constant Tahri6:point
 done
 
 # held-out maps in the training box (seeds 20000-20009 per cell), the depth direction the
-# worst unbalanced vertex (the rule of the env's draws). The same study with
-# --variants $VARIANTS --select-episodes 50 (the best single variant on training seeds
-# and the envelope) was stopped at 156 and 99 of its 225 tasks (21 and 13 min, its
-# failing variants run 300 steps an episode); its cache (.<json>.tasks) holds the finished
-# tasks, and the run below (--resume) took the analytic and residual cells from it.
+# worst unbalanced vertex (the rule of the env's draws), with every variant of $VARIANTS
+# on the map, the best single one chosen on 50 training episodes and the envelope
+# (8 min on tahri6, 23 min on malis7, 11 min on the square, beside other jobs); then the
+# same out of the training box (every range x 1.5, a 1.5x grid; the box drawn in red).
 VARIANTS=points/current/constant,points/mean/constant,sdelta/current/constant,it/current/constant,points/current/estimated
 models() { ls $OUT/$1/ppo/*/best_model.zip | paste -sd, -; }
 mkdir -p $OUT/maps
-for tb in "Tahri6 tahri6-it-constant it/current/constant" "Malis7 malis7-points-constant points/current/constant"; do
-  read -r t folder base <<< "$tb"
-  $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
-    --residual-model "$(models $folder)" --controller $base \
-    --x focal:-0.6:0.6 --y depthdist:-0.4:0.4 --depth-imbalance 0.25 \
-    --grid 5 --episodes-per-cell 10 --json $OUT/maps/${t,,}-box.json --out $OUT/maps/${t,,}-box --resume
+common="--grid 5 --episodes-per-cell 10 --variants $VARIANTS --select-episodes 50 --resume"
+for box in "box" "ood --env-kwargs error_scale=1.5 --x focal:-0.9:0.9 --y depthdist:-0.6:0.6"; do
+  read -r name extra <<< "$box"
+  [ "$name" = box ] && extra="--x focal:-0.6:0.6 --y depthdist:-0.4:0.4"
+  # the square: the shipped residual (its own per-point base, the fixed plant)
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic,residual \
+    --controller points/current/constant $extra $common \
+    --json $OUT/maps/square-$name-variants.json --out $OUT/maps/square-$name-variants
+  for tb in "Tahri6 tahri6-it-constant it/current/constant" "Malis7 malis7-points-constant points/current/constant"; do
+    read -r t folder base <<< "$tb"
+    $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
+      --residual-model "$(models $folder)" --controller $base --depth-imbalance 0.25 $extra $common \
+      --json $OUT/maps/${t,,}-$name-variants.json --out $OUT/maps/${t,,}-$name-variants
+  done
 done
+$V/python benchmarks/region_table.py $(for t in square tahri6 malis7; do for b in box ood; do
+  echo "$t,$b=$OUT/maps/$t-$b-variants.json"; done; done)
 # (pure RL is judged on its 100 held-out episodes, final_evaluation.json: its map would cost
 # 300 steps per episode)
 
