@@ -64,6 +64,11 @@ def test_wheel_holds_one_namespace(wheel):
     # the shipped zoom agent and the record of how it was trained
     assert {"vsgym/envs/models/zoom_agent.zip", "vsgym/envs/models/zoom_agent.json"} <= set(names)
     assert "vsgym/envs/models/zoom_rules.json" in names  # the rules tuned with its budget
+    # ZoomTrack: the residual's base rules and the rules tuned with the agents' budget
+    assert {
+        "vsgym/envs/models/zoom_track_rules.json",
+        "vsgym/envs/models/zoom_track_rules_matched.json",
+    } <= set(names)
     for model in ("residual-points-ppo", "rl-ppo"):  # the shipped models and their records
         assert f"vsgym/training/models/{model}.zip" in names
         assert f"vsgym/training/models/{model}.json" in names

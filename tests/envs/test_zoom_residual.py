@@ -184,3 +184,19 @@ def test_several_residual_models_are_rows_with_a_mean_and_std_and_a_cost(tmp_pat
     with pytest.raises(SystemExit) as exc:  # the same model twice
         main(argv[:-1] + [f"{models[0]},{models[0]}"])
     assert exc.value.code == 2
+
+
+def test_the_rules_tuned_with_the_agents_budget_are_valid_tuned_rules():
+    from vsgym.envs.zoom_residual import ZOOM_TRACK_RULES, best_tuned_rule
+
+    matched = ZOOM_TRACK_RULES.with_name("zoom_track_rules_matched.json")
+    doc = json.loads(matched.read_text(encoding="utf-8"))
+    assert doc["env"] == ZOOM_TRACK_ID
+    # every rule tuned on 16 candidates x 20 training episodes: 320, near the agents' 500
+    assert {n: r["budget_episodes"] for n, r in doc["rules"].items()} == {
+        "heuristic-zoom": 320,
+        "tordoff-murray": 320,
+        "margin-zoom": 320,
+    }
+    name, params = best_tuned_rule(matched)
+    assert name in doc["rules"] and params == doc["rules"][name]["params"]
