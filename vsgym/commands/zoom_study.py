@@ -92,15 +92,9 @@ def model_groups(kind: str, paths: list[Path]) -> list[tuple[str, str]]:
     from vsgym.training.algorithms import algorithm_of_model
 
     algos = [algorithm_of_model(m) for m in paths]
-    if len(set(algos)) == 1:
-        return [(label, kind) for label in learned_labels(kind, len(paths))]
-    out: list[tuple[str, str] | None] = [None] * len(paths)
-    for algo in dict.fromkeys(algos):
-        group = f"{kind}-{algo}"
-        mine = [i for i, a in enumerate(algos) if a == algo]
-        for i, label in zip(mine, learned_labels(group, len(mine))):
-            out[i] = (label, group)
-    return out  # type: ignore[return-value]
+    groups = [kind if len(set(algos)) == 1 else f"{kind}-{a}" for a in algos]
+    labels = {g: iter(learned_labels(g, groups.count(g))) for g in dict.fromkeys(groups)}
+    return [(next(labels[g]), g) for g in groups]
 
 
 def _median_trace(traces: list) -> list[float]:
