@@ -9,6 +9,7 @@ estimated from the apparent size of the target.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -286,44 +287,18 @@ def _normal_inverse(L: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray
     Lt = L.swapaxes(-1, -2)
     A = Lt @ L
     n = A.shape[-1]
-    if len(A) >= _SPD_INVERSE_MIN_BATCH:
-        Ai = _spd_inverse(A)
-    else:
-        try:
-            Ai = np.linalg.inv(A)
-        except np.linalg.LinAlgError:  # an exactly singular member: the stack takes the SVD
-            return Lt, A, np.zeros(len(L), dtype=bool)
+    # one LAPACK inverse per member, whatever the stack's size: a run's twist does not
+    # depend on the runs servoed beside it
+    try:
+        Ai = np.linalg.inv(A)
+    except np.linalg.LinAlgError:  # an exactly singular member: each inverted alone
+        Ai = np.full(A.shape, np.nan)
+        for i, a in enumerate(A):
+            with contextlib.suppress(np.linalg.LinAlgError):
+                Ai[i] = np.linalg.inv(a)
     c1 = np.abs(A).sum(axis=-2).max(axis=-1) * np.abs(Ai).sum(axis=-2).max(axis=-1)
     good = n * c1 <= min(NORMAL_EQUATIONS_MAX_COND, rcond**-2)  # False for NaN
     return Lt, Ai, good
-
-
-_SPD_INVERSE_MIN_BATCH = 64
-"""From this many matrices on, ``_spd_inverse`` beats ``np.linalg.inv`` (one LAPACK call
-per matrix, about 1.5 us each here)."""
-
-
-def _spd_inverse(A: FloatArray) -> FloatArray:
-    """Inverses of symmetric positive definite matrices (B, n, n), all B at once.
-
-    Gauss-Jordan elimination without pivoting (stable for positive definite matrices),
-    each step one numpy operation over the whole stack (stored matrix-major, (n, n, B)).
-    A singular or indefinite member gets non-finite or huge entries, which the condition
-    bound of ``_normal_inverse`` rejects.
-    """
-    n = A.shape[-1]
-    M = np.ascontiguousarray(A.transpose(1, 2, 0))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for k in range(n):
-            pivot_inv = 1.0 / M[k, k]
-            M[k, k] = 1.0
-            M[k] *= pivot_inv
-            column = M[:, k].copy()
-            column[k] = 0.0
-            M[:, k] = 0.0
-            M[k, k] = pivot_inv
-            M -= column[:, None, :] * M[k][None, :, :]
-    return M.transpose(2, 0, 1)
 
 
 def _stack(L: FloatArray) -> FloatArray:
@@ -348,11 +323,9 @@ def pseudo_inverse(L: FloatArray, rcond: float = PINV_THRESHOLD) -> FloatArray:
     if k < n or len(flat) == 0:
         return np.linalg.pinv(np.asarray(L, dtype=float), rcond=rcond)
     Lt, Ai, good = _normal_inverse(flat, rcond)
-    if good.all():
-        out = Ai @ Lt
-    else:
-        out = np.empty((len(flat), n, k))
-        out[good] = Ai[good] @ Lt[good]
+    with np.errstate(all="ignore"):  # the members that are not good take the SVD below
+        out = Ai @ Lt  # on the whole stack: a member's bits do not depend on the others
+    if not good.all():
         out[~good] = np.linalg.pinv(flat[~good], rcond=rcond)
     return out.reshape(np.shape(L)[:-2] + (n, k))
 
@@ -371,11 +344,9 @@ def pseudo_inverse_apply(L: FloatArray, e: FloatArray, rcond: float = PINV_THRES
     if k < n or len(flat) == 0:
         return (pseudo_inverse(flat, rcond) @ ef).reshape(np.shape(L)[:-2] + (n,))
     Lt, Ai, good = _normal_inverse(flat, rcond)
-    if good.all():
-        out = Ai @ (Lt @ ef)
-    else:
-        out = np.empty((len(flat), n, 1))
-        out[good] = Ai[good] @ (Lt[good] @ ef[good])
+    with np.errstate(all="ignore"):  # the members that are not good take the SVD below
+        out = Ai @ (Lt @ ef)  # on the whole stack: a member's bits do not depend on the others
+    if not good.all():
         out[~good] = np.linalg.pinv(flat[~good], rcond=rcond) @ ef[~good]
     return out.reshape(np.shape(L)[:-2] + (n,))
 

@@ -63,7 +63,7 @@ class ObservationLayout:
         """The field names, in order."""
         return tuple(name for name, _ in self.fields)
 
-    @property
+    @functools.cached_property
     def size(self) -> int:
         """Length of the flat vector."""
         return sum(math.prod(shape) for _, shape in self.fields)
@@ -91,7 +91,7 @@ class ObservationLayout:
         Raises:
             ValueError: a field missing, unknown or of the wrong size.
         """
-        names, sizes = self._names_and_sizes
+        names, spans = self._names_and_spans
         if values.keys() != names.keys():
             missing = [n for n in names if n not in values]
             unknown = [n for n in values if n not in names]
@@ -99,18 +99,20 @@ class ObservationLayout:
                 f"pack needs exactly the fields {', '.join(names)}; "
                 f"missing {missing}, unknown {unknown}"
             )
-        parts = [np.ravel(values[name]) for name in names]
-        if [v.size for v in parts] != sizes:
-            name, v = next((n, v) for n, v in zip(names, parts) if v.size != names[n])
-            raise ValueError(f"field {name!r} needs {names[name]} values, got {v.size}")
-        # cast while concatenating: the float32 values of concatenate(...).astype(float32)
-        return np.concatenate(parts, dtype=np.float32)
+        # each field cast into its slice: the float32 values of concatenate(...).astype(float32)
+        out = np.empty(self.size, dtype=np.float32)
+        for name, span in spans:
+            v = np.asarray(values[name])
+            if v.size != names[name]:
+                raise ValueError(f"field {name!r} needs {names[name]} values, got {v.size}")
+            out[span] = v.reshape(-1)
+        return out
 
     @functools.cached_property
-    def _names_and_sizes(self) -> tuple[dict[str, int], list[int]]:
-        """Each field's size by name, in order, and the list of sizes (made once)."""
+    def _names_and_spans(self) -> tuple[dict[str, int], list[tuple[str, slice]]]:
+        """Each field's size by name, in order, and its slice of the vector (made once)."""
         names = {name: math.prod(shape) for name, shape in self.fields}
-        return names, list(names.values())
+        return names, list(self.slices().items())
 
     def unpack(self, obs: Any) -> dict[str, np.ndarray]:
         """Every field of an observation by name, with its shape (views, not copies).
@@ -142,8 +144,11 @@ def servo_layout(n_points: int) -> ObservationLayout:
 def scaled_pixels(uv: np.ndarray, visible: np.ndarray, width: int, height: int) -> np.ndarray:
     """Pixels (N, 2) scaled to [-1, 1] over the image (u / W * 2 - 1), 0 where not visible."""
     size = np.array([width, height], dtype=float)
-    with np.errstate(invalid="ignore"):
-        out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
+    if visible.all():  # the common case: no mask, and no NaN pixel to silence
+        out = uv / size * 2 - 1
+    else:
+        with np.errstate(invalid="ignore"):
+            out = np.where(visible[:, None], uv / size * 2 - 1, 0.0)
     # np.clip(out, -10, 10), without its Python wrappers
     return np.minimum(np.maximum(out, -10.0), 10.0)
 

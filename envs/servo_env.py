@@ -46,7 +46,6 @@ from vsgym.envs.task import (
     target_motion,
 )
 from vsgym.envs.world import World
-from vsgym.geometry import pose_error
 
 __all__ = [
     "ServoEnv",
@@ -505,7 +504,7 @@ class ServoEnv(gym.Env, EzPickle):
         m = self._measure()
         self.actuator.observe(m, self)
         state = self._state(m, joint_limit=False)
-        errors = pose_error(self._T_wc, task.goal_pose())
+        errors = task.pose_errors(self._T_wc)
         fe = feature_error(m.uv, m.visible, self.uv_star, sensor.camera)
         self._feature_error = fe
         outcome = Outcome({}, None, False, False, errors, fe, task.start_info(state))

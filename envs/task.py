@@ -36,7 +36,14 @@ from vsgym.cameras import Camera, ZoomLens
 from vsgym.envs.sensor import EyeInHandCamera, Measurement
 from vsgym.envs.world import World
 from vsgym.errors import ERROR_NAMES, ErrorRanges, ModelError, TrueSystemRanges
-from vsgym.geometry import invert, make_pose, pose_error, pose_from_rotvec, transform_points
+from vsgym.geometry import (
+    invert,
+    make_pose,
+    pose_error,
+    pose_from_rotvec,
+    relative_pose_error,
+    transform_points,
+)
 from vsgym.targets import TARGET_NAMES, Target, get_target
 
 __all__ = [
@@ -231,9 +238,13 @@ def feature_error(
     if reference_focal is not None and camera.f != reference_focal:
         centre = np.array([camera.u0, camera.v0])
         uv = centre + (uv - centre) * (reference_focal / camera.f)
-    size = np.array([camera.width, camera.height], dtype=float)
-    d = np.linalg.norm((uv[visible] - uv_star[visible]) / size, axis=-1)
-    return float(np.mean(d))
+    size = camera._image_size
+    if visible.all():  # the common case: no masks
+        r = (uv - uv_star) / size
+    else:
+        r = (uv[visible] - uv_star[visible]) / size
+    # np.mean(np.linalg.norm(r, axis=-1)), the same sums without their Python wrappers
+    return float(np.add.reduce(np.sqrt(np.add.reduce(r * r, axis=-1))) / len(r))
 
 
 def progress_potential(error):
@@ -391,6 +402,7 @@ class ServoTask:
         self.target_scale_range = _range("target_scale_range", target_scale_range)
         self.goal_distance_range = _range("goal_distance_range", goal_distance_range)
         self.T_wc_goal0 = make_pose(LOOK_DOWN, list(GOAL_POSITION))
+        self._goal_inverse = invert(self.T_wc_goal0)  # the static goal's, once
         self._set_geometry(self.target_scale, None)
 
     def _set_geometry(self, scale: float, distance: float | None) -> None:
@@ -446,6 +458,10 @@ class ServoTask:
     def goal_pose(self) -> Pose:
         """The camera's goal pose T_wc now (static here: ``T_wc_goal0``)."""
         return self.T_wc_goal0
+
+    def pose_errors(self, T_wc: Pose) -> tuple[float, float]:
+        """``pose_error(T_wc, goal_pose())``: metres and radians from the goal now."""
+        return relative_pose_error(self._goal_inverse @ T_wc)
 
     # --- an episode ------------------------------------------------------------------------
     def place(self, world: World) -> None:
@@ -509,7 +525,7 @@ class ServoTask:
     def evaluate(self, state: StepState) -> Outcome:
         """Reward terms, end reason and episode end after a step (see ``ServoEnv``)."""
         m = state.measurement
-        t_err, r_err = pose_error(state.T_wc, self.goal_pose())
+        t_err, r_err = self.pose_errors(state.T_wc)
         success = bool(t_err < self.success_translation and r_err < self.success_rotation)
         lost = not m.visible.all()
         reason = (
@@ -592,6 +608,10 @@ class MovingTargetTask(ServoTask):
         T[:3, 3] += self.offset
         return T
 
+    def pose_errors(self, T_wc: Pose) -> tuple[float, float]:
+        """``pose_error(T_wc, goal_pose())``: metres and radians from the moving goal now."""
+        return pose_error(T_wc, self.goal_pose())
+
     def target_pose(self) -> Pose:
         """The target's pose T_wt now."""
         T = self.T_wt0.copy()
@@ -632,7 +652,7 @@ class MovingTargetTask(ServoTask):
     def evaluate(self, state: StepState) -> Outcome:
         """Tracking: failure ends the episode, success is judged at the horizon."""
         m = state.measurement
-        t_err, r_err = pose_error(state.T_wc, self.goal_pose())
+        t_err, r_err = self.pose_errors(state.T_wc)
         lost = not m.visible.all()
         at_horizon = state.steps >= self.horizon
         within = t_err < self.success_translation and r_err < self.success_rotation

@@ -30,7 +30,6 @@ from vsgym.envs.task import (
     feature_error,
     target_motion,
 )
-from vsgym.geometry import pose_error
 
 __all__ = [
     "decode_blob_diameter",
@@ -105,7 +104,7 @@ class ZoomTask(ServoTask):
         """Precision, lost points, time, the final accuracy at the horizon, joint limits."""
         m, camera = state.measurement, state.sensor.camera
         visible = m.visible
-        t_err, r_err = pose_error(state.T_wc, self.goal_pose())
+        t_err, r_err = self.pose_errors(state.T_wc)
         within = t_err < self.success_translation and r_err < self.success_rotation
         at_horizon = state.steps >= self.horizon
         limit = state.joint_limit

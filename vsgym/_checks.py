@@ -48,12 +48,21 @@ def float_array(
         raise TypeError(f"{name} must be a numeric array, got {type(value).__name__}") from exc
     want = tuple(last_dims)
     tail = arr.shape[arr.ndim - len(want) :] if arr.ndim >= len(want) else None
-    if tail is None or any(w not in (-1, t) for w, t in zip(want, tail)):
+    ok = _TAIL_FITS.get((want, tail))
+    if ok is None:  # a pair not seen before (the hot loops see a handful)
+        ok = tail is not None and all(w in (-1, t) for w, t in zip(want, tail))
+        if len(_TAIL_FITS) < 4096:
+            _TAIL_FITS[want, tail] = ok
+    if not ok:
         shape = "(..., " + ", ".join("N" if w == -1 else str(w) for w in want) + ")"
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     if finite and not np.isfinite(arr).all():  # np.all(...) costs 3x as much
         raise ValueError(f"{name} contains NaN or infinite values")
     return arr
+
+
+_TAIL_FITS: dict[tuple, bool] = {}
+"""Whether a trailing shape fits ``last_dims``, by (last_dims, shape): ``float_array``'s cache."""
 
 
 def choice(name: str, value: Any, allowed: Sequence[str]) -> str:

@@ -10,6 +10,7 @@ State: the poses T_tc (camera in the target frame) of B independent runs; one ca
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -139,6 +140,41 @@ class ServoResult:
         return self.status == "converged"
 
 
+class _NoiseSource:
+    """``run_servo``'s pixel noise: one generator, or one per run (see ``rng``)."""
+
+    def __init__(self, rng, n_runs: int, std: float) -> None:
+        if isinstance(rng, np.random.Generator):
+            self.generators, self.owner = [rng], None
+        else:
+            rngs = list(rng) if isinstance(rng, Sequence) else None
+            if (
+                rngs is None
+                or len(rngs) != n_runs
+                or not all(isinstance(g, np.random.Generator) for g in rngs)
+            ):
+                raise TypeError(
+                    "pixel_noise > 0 needs rng, a numpy.random.Generator or a sequence of "
+                    f"one per run ({n_runs})"
+                )
+            first = {}  # distinct generators, by their first run
+            self.owner = np.array([first.setdefault(id(g), len(first)) for g in rngs])
+            self.generators = list({id(g): g for g in rngs}.values())
+        self.std = std
+
+    def draw(self, ids: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """Noise of the runs ``ids`` (ascending), ``shape`` (len(ids), N, 2)."""
+        if self.owner is None:
+            return self.generators[0].normal(0.0, self.std, size=shape)
+        out = np.empty(shape)
+        owner = self.owner[ids]
+        for k in np.unique(owner):
+            mine = owner == k
+            size = (int(mine.sum()),) + shape[1:]
+            out[mine] = self.generators[k].normal(0.0, self.std, size=size)
+        return out
+
+
 def run_servo(
     controller: Controller,
     camera: Camera,
@@ -149,7 +185,7 @@ def run_servo(
     max_iter: int = 1000,
     dt: float = 1.0,
     pixel_noise: float = 0.0,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
     tol_translation: float = 1e-3,
     tol_rotation: float = np.deg2rad(0.1),
     stall_speed: float = 1e-7,
@@ -180,7 +216,11 @@ def run_servo(
         max_iter: iteration limit.
         dt: duration of one control iteration (the twist is applied for dt).
         pixel_noise: std of the Gaussian noise added to the measured pixels.
-        rng: the noise's random generator, required when ``pixel_noise > 0``.
+        rng: the noise's random generator, required when ``pixel_noise > 0``; or one
+            generator per run, shared by runs or not: at every iteration each generator
+            draws the noise of its runs still going, in run order (generators in the
+            order of their first run), so that batches servoed together get the noise
+            they would get servoed apart.
         tol_translation: convergence tolerance on the translation, metres.
         tol_rotation: convergence tolerance on the rotation angle, radians.
         stall_speed: twist norm under which a run away from the goal has stalled.
@@ -196,8 +236,7 @@ def run_servo(
     max_iter = positive_int("max_iter", max_iter)
     dt = finite_scalar("dt", dt, positive=True)
     pixel_noise = finite_scalar("pixel_noise", pixel_noise, nonneg=True)
-    if pixel_noise > 0 and not isinstance(rng, np.random.Generator):
-        raise TypeError("pixel_noise > 0 needs rng, a numpy.random.Generator")
+    noise = None if pixel_noise == 0 else _NoiseSource(rng, B, pixel_noise)
     goal = target.desired_pose if desired_pose is None else desired_pose
     goal = np.broadcast_to(float_array("desired_pose", goal, (4, 4)), (B, 4, 4))
 
@@ -251,8 +290,8 @@ def run_servo(
         if it == max_iter or len(ids) == 0:
             break
 
-        if pixel_noise > 0:
-            uv = uv + rng.normal(0.0, pixel_noise, size=uv.shape)
+        if noise is not None:
+            uv = uv + noise.draw(ids, uv.shape)
         twist, err = controller.twist(uv, camera.depth(X), ids)
         speed = np.sqrt(np.add.reduce(twist * twist, axis=-1))  # np.linalg.norm, unwrapped
         bad = ~np.isfinite(speed) | (speed > max_speed)

@@ -196,8 +196,56 @@ class _ServoChunk:
     label: str = ""
 
 
+@dataclass(frozen=True)
+class _ServoBatch:
+    """Chunks of one feature set servoed as one batch, each with its own noise (picklable)."""
+
+    chunks: tuple[_ServoChunk, ...]
+    label: str = ""
+
+    @property
+    def seed(self) -> int | None:
+        """The task's seed (``vsgym.parallel``): its chunk's, None for several."""
+        return self.chunks[0].seed if len(self.chunks) == 1 else None
+
+
+def _servo_batch(task: _ServoBatch) -> tuple[np.ndarray, np.ndarray]:
+    """(status, iterations) of the batch's runs, in chunk order.
+
+    Every chunk's pixel noise comes from its own generator (``run_servo``'s per-run
+    ``rng``), and a run's twist does not depend on the runs beside it, so a chunk's
+    runs end as they would servoed alone: batching the chunks only saves iterations.
+    """
+    first = task.chunks[0]
+
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([getattr(c, name) for c in task.chunks])
+
+    ctrl = IBVS(
+        make_features(first.features, first.model, first.target),
+        joined("uv_star"),
+        joined("depth_star"),
+        gain=first.gain,
+    )
+    rng = [g for c in task.chunks for g in [np.random.default_rng(c.seed)] * len(c.initial)]
+    res = run_servo(
+        ctrl,
+        first.camera,
+        first.target,
+        joined("initial"),
+        desired_pose=joined("desired"),
+        max_iter=first.max_iter,
+        pixel_noise=first.pixel_noise,
+        rng=rng,
+        record=False,
+    )
+    return res.status, res.iterations
+
+
 def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
     """(status, iterations) of the chunk's runs."""
+    if not task.one_by_one:
+        return _servo_batch(_ServoBatch((task,)))
     ctrl = IBVS(
         make_features(task.features, task.model, task.target),
         task.uv_star,
@@ -210,11 +258,6 @@ def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
         rng=np.random.default_rng(task.seed),
         record=False,
     )
-    if not task.one_by_one:
-        res = run_servo(
-            ctrl, task.camera, task.target, task.initial, desired_pose=task.desired, **servo
-        )
-        return res.status, res.iterations
     parts = [
         run_servo(
             ctrl.for_runs([b]),
@@ -227,6 +270,10 @@ def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
         for b in range(len(task.initial))
     ]
     return np.concatenate([p.status for p in parts]), np.concatenate([p.iterations for p in parts])
+
+
+def _features_of(task: _ServoChunk | _ServoBatch) -> str:
+    return task.chunks[0].features if isinstance(task, _ServoBatch) else task.features
 
 
 def convergence_study(
@@ -272,8 +319,9 @@ def convergence_study(
         progress: show the tasks' progress, then one line per feature set.
         one_by_one: servo the runs one at a time instead of in batches (same
             results; the reference of the speed benchmark).
-        runs_per_task: runs servoed as one batch, one task (``vsgym.parallel``); the
-            results depend on it only through the pixel noise, drawn per task.
+        runs_per_task: runs of one chunk: one task on several workers (``vsgym.parallel``);
+            in one process the chunks of a feature set make one batch. The results
+            depend on it only through the pixel noise, drawn per chunk.
         backend: ``"local"`` or ``"ray"`` (``vsgym.parallel.run_tasks``); the result
             does not depend on it, nor on ``workers``.
         workers: local processes, or CPUs of a local Ray.
@@ -325,8 +373,8 @@ def convergence_study(
             "camera": {k: v for k, v in dataclasses.asdict(camera).items() if k != "zoom"},
         },
     )
-    # one task per (feature set, chunk of runs); the chunks and the noise seeds depend on
-    # the study only, so every backend and worker count servos the same batches
+    # one chunk per (feature set, runs_per_task runs); the chunks and the noise seeds
+    # depend on the study only, so every backend and worker count draws the same noise
     parts = chunks(runs, runs_per_task)
     tasks = []
     for i, name in enumerate(features):
@@ -351,8 +399,18 @@ def convergence_study(
                     label=f"{name}, runs {part.start}-{part.stop - 1}",
                 )
             )
+    # in one process, every chunk of a feature set in one batch (the same results, in a
+    # fraction of the iterations); across workers, one task per chunk
+    if backend == "local" and workers == 1 and not one_by_one:
+        tasks = [
+            _ServoBatch(tuple(t for t in tasks if t.features == name), f"{name}, runs 0-{runs - 1}")
+            for name in features
+        ]
+        fn = _servo_batch
+    else:
+        fn = _servo_chunk
     outcomes = run_tasks(
-        _servo_chunk,
+        fn,
         tasks,
         backend=backend,
         workers=workers,
@@ -360,8 +418,8 @@ def convergence_study(
         desc="convergence",
         progress=progress,
     )
-    for i, name in enumerate(features):
-        mine = outcomes[i * len(parts) : (i + 1) * len(parts)]
+    for name in features:
+        mine = [o for t, o in zip(tasks, outcomes) if _features_of(t) == name]
         status = np.concatenate([o[0] for o in mine])
         iterations = np.concatenate([o[1] for o in mine])
         counts = {s: int(np.sum(status == s)) for s in STATUSES}

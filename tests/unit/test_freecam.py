@@ -91,6 +91,30 @@ def test_pixel_noise_is_seeded():
         run_servo(ibvs(tgt), CAM, tgt, start, pixel_noise=0.5)
 
 
+def test_batches_servoed_together_get_the_noise_they_get_apart():
+    """One generator per batch of runs: servoed together, each batch ends bit for bit as alone."""
+    tgt = get_target("tahri6")
+    starts = random_start_poses(np.random.default_rng(7), tgt, CAM, 10, translation_std=0.3)
+    cuts, seeds = [(0, 4), (4, 7), (7, 10)], [11, 12, 13]
+    kw = dict(pixel_noise=0.5, max_iter=300, record=False)
+    apart = [
+        run_servo(ibvs(tgt), CAM, tgt, starts[a:b], rng=np.random.default_rng(s), **kw)
+        for (a, b), s in zip(cuts, seeds)
+    ]
+    rngs = [g for (a, b), s in zip(cuts, seeds) for g in [np.random.default_rng(s)] * (b - a)]
+    together = run_servo(ibvs(tgt), CAM, tgt, starts, rng=rngs, **kw)
+    assert len(set(together.iterations)) > 1  # runs end at different iterations
+    np.testing.assert_array_equal(together.status, np.concatenate([r.status for r in apart]))
+    np.testing.assert_array_equal(
+        together.iterations, np.concatenate([r.iterations for r in apart])
+    )
+    np.testing.assert_array_equal(
+        together.final_poses, np.concatenate([r.final_poses for r in apart])
+    )
+    with pytest.raises(TypeError, match="one per run"):
+        run_servo(ibvs(tgt), CAM, tgt, starts, rng=rngs[:3], **kw)
+
+
 def test_random_start_poses():
     tgt = get_target("malis7")
     a = random_start_poses(np.random.default_rng(3), tgt, CAM, 20)

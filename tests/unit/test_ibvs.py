@@ -119,7 +119,7 @@ def _pinv_cases():
         "mixed": np.concatenate([full[:10], deficient[:5], tiny, ill, full[10:20]]),
         "zero-column": zero_col,
         "single": full[0],
-        # a stack large enough for the batched Gauss-Jordan inverse, every kind mixed in
+        # a large stack, every kind mixed in
         "mixed-large": np.concatenate([full[:60], deficient, tiny, ill, zero_col]),
     }
 
@@ -138,6 +138,19 @@ def test_fast_pseudo_inverse_equals_numpy_pinv(case):
     e = np.random.default_rng(4).normal(size=L.shape[:-1])
     v = pseudo_inverse_apply(L, e)
     np.testing.assert_allclose(v, (ref @ e[..., None])[..., 0], rtol=0, atol=1e-9)
+
+
+def test_a_members_pseudo_inverse_does_not_depend_on_its_stack():
+    """L^+ e of one member is the same bits alone as in a stack of any size."""
+    from vsgym.controllers.ibvs import pseudo_inverse_apply
+
+    L = _pinv_cases()["mixed-large"]
+    e = np.random.default_rng(6).normal(size=L.shape[:-1])
+    stacked = pseudo_inverse_apply(L, e)
+    for i in range(0, len(L), 7):
+        np.testing.assert_array_equal(
+            pseudo_inverse_apply(L[i : i + 1], e[i : i + 1])[0], stacked[i]
+        )
 
 
 def test_fast_pseudo_inverse_keeps_the_cutoff_of_a_large_rcond():
