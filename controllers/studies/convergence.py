@@ -178,7 +178,7 @@ class ConvergenceResult:
 
 @dataclass(frozen=True)
 class _ServoChunk:
-    """One task of the study: a batch of runs of one feature set (picklable)."""
+    """A chunk of runs of one feature set with its noise seed (picklable): a task on workers."""
 
     features: str
     model: Camera
