@@ -7,6 +7,13 @@ the paired bootstrap of the median error difference; then the mean ± std of eac
 of learned models.
 
     python benchmarks/zoom_table.py runs/zoom-track-study2/zoom.json
+    python benchmarks/zoom_table.py A.json B.json [--reference LABEL]
+
+Several JSONs of the same env and seeds make one table: the episodes are seeded and every
+policy deterministic, so rows of separate studies pair episode by episode as rows of one
+study do. Every row is then paired against the best rule of them all (or ``--reference``),
+as ``vsgym study zoom`` pairs its own; a row twice (the same policy, settings and model) is
+kept once, and a label that two different rows share gets its file's name.
 """
 
 from __future__ import annotations
@@ -57,11 +64,64 @@ def rows(doc: dict) -> list[str]:
     return out
 
 
+def merged(docs: dict[str, dict], reference: str | None = None) -> dict:
+    """One study document of the rows of several (same env and seeds), paired anew.
+
+    Raises:
+        ValueError: studies of other envs or seeds, or an unknown ``reference`` label.
+    """
+    import numpy as np
+
+    from vsgym.commands.zoom_study import LEARNED, _learned_summary
+    from vsgym.stats import paired_against
+
+    first = next(iter(docs.values()))
+    out, seen = [], {}
+    for name, doc in docs.items():
+        if (doc["env"], doc["seeds"]) != (first["env"], first["seeds"]):
+            raise ValueError(
+                f"{name}: {doc['env']} seeds {doc['seeds']} do not pair with "
+                f"{first['env']} seeds {first['seeds']}"
+            )
+        for row in doc["rows"]:
+            key = (row["policy"], json.dumps(row.get("policy_kwargs"), sort_keys=True),
+                   row.get("model"))  # fmt: skip
+            if key in seen:
+                continue
+            row = dict(row)
+            if any(r["label"] == row["label"] for r in out):
+                row["label"] = f"{row['label']} [{name}]"
+            seen[key] = row
+            out.append(row)
+    rules = [r for r in out if r["policy"] not in LEARNED]
+    if reference is not None:
+        ref = next((r for r in out if r["label"] == reference), None)
+        if ref is None:
+            raise ValueError(f"no row {reference!r}; rows: {[r['label'] for r in out]}")
+    else:
+        ref = max(rules, key=lambda r: r["success_rate"])
+    paired_against(out, ref, np.random.default_rng(1))
+    groups = dict.fromkeys(r["group"] for r in out if r.get("group"))
+    summary = {g: s for g in groups if (s := _learned_summary(out, g)) is not None}
+    return {**first, "rows": out, "learned_summary": summary}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("json", type=Path, help="a `vsgym study zoom --json` file")
+    p.add_argument("json", type=Path, nargs="+", help="`vsgym study zoom --json` files")
+    p.add_argument("--reference", help="the label of the row to pair against (default: "
+                   "the best rule by success)")  # fmt: skip
     args = p.parse_args(argv)
-    print("\n".join(rows(json.loads(args.json.read_text(encoding="utf-8")))))
+    docs = {path.stem if path.stem != "zoom" else path.parent.name:
+            json.loads(path.read_text(encoding="utf-8")) for path in args.json}  # fmt: skip
+    if len(docs) != len(args.json):
+        raise ValueError(f"two files of the same name: {[str(p) for p in args.json]}")
+    doc = (
+        docs[next(iter(docs))]
+        if len(docs) == 1 and args.reference is None
+        else merged(docs, args.reference)
+    )
+    print("\n".join(rows(doc)))
     return 0
 
 
