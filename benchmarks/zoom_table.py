@@ -12,8 +12,9 @@ of learned models.
 Several JSONs of the same env and seeds make one table: the episodes are seeded and every
 policy deterministic, so rows of separate studies pair episode by episode as rows of one
 study do. Every row is then paired against the best rule of them all (or ``--reference``),
-as ``vsgym study zoom`` pairs its own; a row twice (the same policy, settings and model) is
-kept once, and a label that two different rows share gets its file's name.
+as ``vsgym study zoom`` pairs its own (a tie on success goes to the lower median error);
+a policy twice (the same kind and the same episodes, bit for bit) is kept once, as it
+comes first, and a label that two different rows share gets its file's name.
 """
 
 from __future__ import annotations
@@ -84,8 +85,10 @@ def merged(docs: dict[str, dict], reference: str | None = None) -> dict:
                 f"{first['env']} seeds {first['seeds']}"
             )
         for row in doc["rows"]:
-            key = (row["policy"], json.dumps(row.get("policy_kwargs"), sort_keys=True),
-                   row.get("model"))  # fmt: skip
+            # the same policy twice: the same kind, the same episodes bit for bit (a model
+            # saved twice by two runs, a rule in two studies)
+            key = (row["policy"], tuple(row["successes"]),
+                   tuple(row["final_translation_errors_mm"]))  # fmt: skip
             if key in seen:
                 continue
             row = dict(row)
@@ -99,7 +102,9 @@ def merged(docs: dict[str, dict], reference: str | None = None) -> dict:
         if ref is None:
             raise ValueError(f"no row {reference!r}; rows: {[r['label'] for r in out]}")
     else:
-        ref = max(rules, key=lambda r: r["success_rate"])
+        ref = max(  # ties: the lower median final error
+            rules, key=lambda r: (r["success_rate"], -r["final_translation_error_mm"]["median"])
+        )
     paired_against(out, ref, np.random.default_rng(1))
     groups = dict.fromkeys(r["group"] for r in out if r.get("group"))
     summary = {g: s for g in groups if (s := _learned_summary(out, g)) is not None}

@@ -68,6 +68,7 @@ def test_wheel_holds_one_namespace(wheel):
     assert {
         "vsgym/envs/models/zoom_track_rules.json",
         "vsgym/envs/models/zoom_track_rules_matched.json",
+        "vsgym/envs/models/zoom_track_rules_8x40.json",
     } <= set(names)
     for model in ("residual-points-ppo", "rl-ppo"):  # the shipped models and their records
         assert f"vsgym/training/models/{model}.zip" in names

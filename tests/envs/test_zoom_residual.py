@@ -186,17 +186,20 @@ def test_several_residual_models_are_rows_with_a_mean_and_std_and_a_cost(tmp_pat
     assert exc.value.code == 2
 
 
-def test_the_rules_tuned_with_the_agents_budget_are_valid_tuned_rules():
+@pytest.mark.parametrize(
+    "name, candidates, episodes",
+    [("zoom_track_rules_matched.json", 16, 20), ("zoom_track_rules_8x40.json", 8, 40)],
+)
+def test_the_rules_tuned_with_the_agents_budget_are_valid_tuned_rules(name, candidates, episodes):
     from vsgym.envs.zoom_residual import ZOOM_TRACK_RULES, best_tuned_rule
 
-    matched = ZOOM_TRACK_RULES.with_name("zoom_track_rules_matched.json")
+    matched = ZOOM_TRACK_RULES.with_name(name)
     doc = json.loads(matched.read_text(encoding="utf-8"))
     assert doc["env"] == ZOOM_TRACK_ID
-    # every rule tuned on 16 candidates x 20 training episodes: 320, near the agents' 500
-    assert {n: r["budget_episodes"] for n, r in doc["rules"].items()} == {
-        "heuristic-zoom": 320,
-        "tordoff-murray": 320,
-        "margin-zoom": 320,
-    }
+    # every rule tuned on candidates x training episodes = 320, near the agents' 300-500
+    for rule in ("heuristic-zoom", "tordoff-murray", "margin-zoom"):
+        r = doc["rules"][rule]
+        assert r["budget_episodes"] == candidates * episodes == 320
+        assert len(r["candidates"]) == candidates
     name, params = best_tuned_rule(matched)
     assert name in doc["rules"] and params == doc["rules"][name]["params"]

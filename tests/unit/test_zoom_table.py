@@ -44,7 +44,7 @@ def test_rows_of_two_studies_pair_against_the_best_rule_of_both():
     )
     b = doc(
         row("rule (tuned)", "margin-zoom", [1, 1, 1, 1, 1, 0], kwargs={"gain": 2}),
-        row("agent-1", "zoom-agent", [1, 1, 1, 1, 0, 1], model="a.zip", group="agent"),
+        row("agent-1", "zoom-agent", [1, 1, 1, 1, 0, 1], model="copy.zip", group="agent"),
         row("agent-2", "zoom-agent", [0, 1, 1, 1, 1, 1], model="b.zip", group="agent"),
     )
     m = zoom_table.merged({"a": a, "b": b})
