@@ -356,6 +356,8 @@ def run_tasks(
     timeout: float | None = _UNSET,
     cache_dir: str | os.PathLike | None = _UNSET,
     resume: bool = _UNSET,
+    batch: Callable[[list[Any]], list[R]] | None = None,
+    batch_key: Callable[[Any], Hashable] | None = None,
 ) -> list[R]:
     """``[fn(task) for task in tasks]``, in task order, on the chosen backend.
 
@@ -380,6 +382,11 @@ def run_tasks(
             enclosing ``task_settings``'s, else none).
         resume: take the results already stored in ``cache_dir`` instead of running
             their tasks again.
+        batch: in one process, run the pending tasks of one ``batch_key`` (default: all
+            of them) at once: ``batch(ts)`` must equal ``[fn(t) for t in ts]``. Each
+            result is stored as ``fn``'s would be, so that any backend resumes it; a batch
+            that fails is run again task by task with ``fn``.
+        batch_key: which tasks ``batch`` may run together.
 
     Returns:
         The results, ``results[i] = fn(tasks[i])``.
@@ -432,6 +439,8 @@ def run_tasks(
         elif ray is not None:
             _run_ray(ray, fn, tasks, todo, done, workers, address, timeout, bar)
         elif min(workers, len(todo)) == 1:
+            if batch is not None:
+                todo = _run_batches(batch, batch_key, tasks, todo, done, timeout, bar)
             _run_inline(fn, tasks, todo, done, timeout, bar)
         else:
             _run_pool(fn, tasks, todo, done, min(workers, len(todo)), timeout, bar)
@@ -473,6 +482,35 @@ def _alarm(timeout: float | None) -> Iterator[None]:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def _run_batches(batch, key, tasks: list, todo: list[int], done, timeout, bar) -> list[int]:
+    """Run ``todo``'s tasks in batches of one key; returns those of the failed batches."""
+    groups: dict[Any, list[int]] = {}
+    for i in todo:
+        groups.setdefault(None if key is None else key(tasks[i]), []).append(i)
+    left = []
+    before = set(_CACHE)
+    try:
+        for group in groups.values():
+            limit = None if timeout is None else timeout * len(group)
+            try:
+                with _alarm(limit):
+                    results = _call(batch, [tasks[i] for i in group])
+                if len(results) != len(group):
+                    raise ValueError(f"batch returned {len(results)} results for {len(group)}")
+            except Exception as exc:  # noqa: BLE001  (its tasks run again one by one)
+                detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                bar.write(
+                    f"a batch of {len(group)} tasks failed: {detail}; running them one by one"
+                )
+                left += group
+                continue
+            for i, result in zip(group, results):
+                done(i, result)
+    finally:
+        _drop_cache(keep=before)
+    return sorted(left)
 
 
 def _run_inline(fn, tasks: list, todo: list[int], done, timeout, bar: _Progress) -> None:

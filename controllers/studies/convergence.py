@@ -178,7 +178,7 @@ class ConvergenceResult:
 
 @dataclass(frozen=True)
 class _ServoChunk:
-    """A chunk of runs of one feature set with its noise seed (picklable): a task on workers."""
+    """A chunk of runs of one feature set with its noise seed: one task (picklable)."""
 
     features: str
     model: Camera
@@ -196,30 +196,17 @@ class _ServoChunk:
     label: str = ""
 
 
-@dataclass(frozen=True)
-class _ServoBatch:
-    """Chunks of one feature set servoed as one batch, each with its own noise (picklable)."""
-
-    chunks: tuple[_ServoChunk, ...]
-    label: str = ""
-
-    @property
-    def seed(self) -> int | None:
-        """The task's seed (``vsgym.parallel``): its chunk's, None for several."""
-        return self.chunks[0].seed if len(self.chunks) == 1 else None
-
-
-def _servo_batch(task: _ServoBatch) -> tuple[np.ndarray, np.ndarray]:
-    """(status, iterations) of the batch's runs, in chunk order.
+def _servo_chunks(chunks: list[_ServoChunk]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``[_servo_chunk(c) for c in chunks]`` of chunks of one feature set, as one batch.
 
     Every chunk's pixel noise comes from its own generator (``run_servo``'s per-run
     ``rng``), and a run's twist does not depend on the runs beside it, so a chunk's
     runs end as they would servoed alone: batching the chunks only saves iterations.
     """
-    first = task.chunks[0]
+    first = chunks[0]
 
     def joined(name: str) -> np.ndarray:
-        return np.concatenate([getattr(c, name) for c in task.chunks])
+        return np.concatenate([getattr(c, name) for c in chunks])
 
     ctrl = IBVS(
         make_features(first.features, first.model, first.target),
@@ -227,7 +214,7 @@ def _servo_batch(task: _ServoBatch) -> tuple[np.ndarray, np.ndarray]:
         joined("depth_star"),
         gain=first.gain,
     )
-    rng = [g for c in task.chunks for g in [np.random.default_rng(c.seed)] * len(c.initial)]
+    rng = [g for c in chunks for g in [np.random.default_rng(c.seed)] * len(c.initial)]
     res = run_servo(
         ctrl,
         first.camera,
@@ -239,13 +226,14 @@ def _servo_batch(task: _ServoBatch) -> tuple[np.ndarray, np.ndarray]:
         rng=rng,
         record=False,
     )
-    return res.status, res.iterations
+    cuts = np.cumsum([len(c.initial) for c in chunks])[:-1]
+    return list(zip(np.split(res.status, cuts), np.split(res.iterations, cuts)))
 
 
 def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
     """(status, iterations) of the chunk's runs."""
     if not task.one_by_one:
-        return _servo_batch(_ServoBatch((task,)))
+        return _servo_chunks([task])[0]
     ctrl = IBVS(
         make_features(task.features, task.model, task.target),
         task.uv_star,
@@ -270,10 +258,6 @@ def _servo_chunk(task: _ServoChunk) -> tuple[np.ndarray, np.ndarray]:
         for b in range(len(task.initial))
     ]
     return np.concatenate([p.status for p in parts]), np.concatenate([p.iterations for p in parts])
-
-
-def _features_of(task: _ServoChunk | _ServoBatch) -> str:
-    return task.chunks[0].features if isinstance(task, _ServoBatch) else task.features
 
 
 def convergence_study(
@@ -319,9 +303,9 @@ def convergence_study(
         progress: show the tasks' progress, then one line per feature set.
         one_by_one: servo the runs one at a time instead of in batches (same
             results; the reference of the speed benchmark).
-        runs_per_task: runs of one chunk: one task on several workers (``vsgym.parallel``);
-            in one process the chunks of a feature set make one batch. The results
-            depend on it only through the pixel noise, drawn per chunk.
+        runs_per_task: runs of one chunk, one task (``vsgym.parallel``); in one process
+            the chunks of a feature set are servoed as one batch. The results depend on
+            it only through the pixel noise, drawn per chunk.
         backend: ``"local"`` or ``"ray"`` (``vsgym.parallel.run_tasks``); the result
             does not depend on it, nor on ``workers``.
         workers: local processes, or CPUs of a local Ray.
@@ -399,27 +383,21 @@ def convergence_study(
                     label=f"{name}, runs {part.start}-{part.stop - 1}",
                 )
             )
-    # in one process, every chunk of a feature set in one batch (the same results, in a
-    # fraction of the iterations); across workers, one task per chunk
-    if backend == "local" and workers == 1 and not one_by_one:
-        tasks = [
-            _ServoBatch(tuple(t for t in tasks if t.features == name), f"{name}, runs 0-{runs - 1}")
-            for name in features
-        ]
-        fn = _servo_batch
-    else:
-        fn = _servo_chunk
     outcomes = run_tasks(
-        fn,
+        _servo_chunk,
         tasks,
         backend=backend,
         workers=workers,
         address=address,
         desc="convergence",
         progress=progress,
+        # in one process, the chunks of a feature set in one batch: the same results, in a
+        # fraction of the iterations (across workers, one chunk per task)
+        batch=None if one_by_one else _servo_chunks,
+        batch_key=lambda task: task.features,
     )
-    for name in features:
-        mine = [o for t, o in zip(tasks, outcomes) if _features_of(t) == name]
+    for i, name in enumerate(features):
+        mine = outcomes[i * len(parts) : (i + 1) * len(parts)]
         status = np.concatenate([o[0] for o in mine])
         iterations = np.concatenate([o[1] for o in mine])
         counts = {s: int(np.sum(status == s)) for s in STATUSES}

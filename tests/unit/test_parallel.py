@@ -179,6 +179,33 @@ def test_stored_results_are_reused_on_resume_and_only_then(helpers, tmp_path, wo
     assert "stored" not in run_tasks(helpers.fail_once, todo, cache_dir=store, progress=False)
 
 
+def test_batches_run_a_keys_pending_tasks_at_once_and_store_each_result(helpers, tmp_path, capsys):
+    calls = []
+
+    def batch(ts):  # the tasks of one parity at once, as fn would one by one
+        calls.append([t["i"] for t in ts])
+        return [helpers.square({**t, "n": t["i"]}) for t in ts]
+
+    store, todo = tmp_path / "store", tasks(6)
+    kw = dict(batch=batch, batch_key=lambda t: t["i"] % 2, progress=False)
+    out = run_tasks(helpers.square, todo, cache_dir=store, **kw)
+    assert out == [i * i + 10 + i for i in range(6)] and calls == [[0, 2, 4], [1, 3, 5]]
+    # stored as fn's results: two workers, which do not batch, resume them all
+    assert run_tasks(helpers.square, todo, workers=2, cache_dir=store, resume=True) == out
+    assert "resume: 6 of 6 tasks already done" in capsys.readouterr().err
+    (store / sorted(p.name for p in store.iterdir())[0]).unlink()  # task 0's result
+    calls.clear()
+    assert run_tasks(helpers.square, todo, cache_dir=store, resume=True, **kw) == out
+    assert calls == [[0]]  # only the pending task
+
+    def broken(ts):
+        raise RuntimeError("no batch today")
+
+    out = run_tasks(helpers.square, todo, batch=broken, progress=False)
+    assert out == [i * i + 10 + i for i in range(6)]  # task by task instead
+    assert "a batch of 6 tasks failed: RuntimeError: no batch today" in capsys.readouterr().err
+
+
 def test_chunks_and_seeds_do_not_depend_on_workers():
     assert chunks(10, 4) == [range(0, 4), range(4, 8), range(8, 10)]
     assert chunks(0, 4) == []
