@@ -289,7 +289,7 @@ class _Progress:
 def _failed(bar: _Progress, index: int, task: Any, exc: BaseException, attempt: int) -> None:
     """Report a failure; after the retry, raise ``TaskError``."""
     what = _describe(index, task)
-    detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+    detail = _exception_text(exc)
     if attempt == 0:
         bar.write(f"{what} failed: {detail}; retrying it once")
         return
@@ -439,9 +439,7 @@ def run_tasks(
         elif ray is not None:
             _run_ray(ray, fn, tasks, todo, done, workers, address, timeout, bar)
         elif min(workers, len(todo)) == 1:
-            if batch is not None:
-                todo = _run_batches(batch, batch_key, tasks, todo, done, timeout, bar)
-            _run_inline(fn, tasks, todo, done, timeout, bar)
+            _run_inline(fn, tasks, todo, done, timeout, bar, batch, batch_key)
         else:
             _run_pool(fn, tasks, todo, done, min(workers, len(todo)), timeout, bar)
     finally:
@@ -484,38 +482,41 @@ def _alarm(timeout: float | None) -> Iterator[None]:
         signal.signal(signal.SIGALRM, previous)
 
 
+def _exception_text(exc: BaseException) -> str:
+    """``RuntimeError: boom``: an exception's type and message, on one line."""
+    return "".join(traceback.format_exception_only(type(exc), exc)).strip()
+
+
 def _run_batches(batch, key, tasks: list, todo: list[int], done, timeout, bar) -> list[int]:
     """Run ``todo``'s tasks in batches of one key; returns those of the failed batches."""
     groups: dict[Any, list[int]] = {}
     for i in todo:
         groups.setdefault(None if key is None else key(tasks[i]), []).append(i)
     left = []
-    before = set(_CACHE)
-    try:
-        for group in groups.values():
-            limit = None if timeout is None else timeout * len(group)
-            try:
-                with _alarm(limit):
-                    results = _call(batch, [tasks[i] for i in group])
-                if len(results) != len(group):
-                    raise ValueError(f"batch returned {len(results)} results for {len(group)}")
-            except Exception as exc:  # noqa: BLE001  (its tasks run again one by one)
-                detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-                bar.write(
-                    f"a batch of {len(group)} tasks failed: {detail}; running them one by one"
-                )
-                left += group
-                continue
-            for i, result in zip(group, results):
-                done(i, result)
-    finally:
-        _drop_cache(keep=before)
+    for group in groups.values():
+        limit = None if timeout is None else timeout * len(group)
+        try:
+            with _alarm(limit):
+                results = _call(batch, [tasks[i] for i in group])
+            if len(results) != len(group):
+                raise ValueError(f"batch returned {len(results)} results for {len(group)}")
+        except Exception as exc:  # noqa: BLE001  (its tasks run again one by one)
+            detail = _exception_text(exc)
+            bar.write(f"a batch of {len(group)} tasks failed: {detail}; running them one by one")
+            left += group
+            continue
+        for i, result in zip(group, results):
+            done(i, result)
     return sorted(left)
 
 
-def _run_inline(fn, tasks: list, todo: list[int], done, timeout, bar: _Progress) -> None:
+def _run_inline(
+    fn, tasks: list, todo: list[int], done, timeout, bar: _Progress, batch=None, batch_key=None
+) -> None:
     before = set(_CACHE)
     try:
+        if batch is not None:  # the batches first; the tasks of a failed one after, alone
+            todo = _run_batches(batch, batch_key, tasks, todo, done, timeout, bar)
         for i in todo:
             for attempt in (0, 1):
                 try:
@@ -575,7 +576,7 @@ def _worker_main(conn, parent_pid: int) -> None:
             try:
                 conn.send(reply)
             except Exception as exc:  # noqa: BLE001  (an unpicklable result or exception)
-                detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                detail = _exception_text(exc)
                 conn.send(("error", RuntimeError(f"its result could not be sent back: {detail}")))
     finally:
         _drop_cache()
