@@ -7,7 +7,8 @@ run, and the memory growth over a long run.
 Two protocols, resets included in both: "small", actions uniform in +-0.05 (a policy
 near the goal; episodes run to the horizon), and "uniform", actions uniform in +-1 (the
 start of RL training; episodes end early, so resets weigh more). The feature env runs
-with velocity control (motors and physics) and with ``control="kinematic"``.
+with velocity control (motors and physics) and with ``control="kinematic"``, each with
+the default inverse kinematics of the starts and with ``ik="newton"`` (faster resets).
 
 Needs panda-gym in the same environment (``make bench`` builds .venv-bench with it).
 """
@@ -23,6 +24,8 @@ import vsgym.envs  # noqa: F401
 MODES = {
     "features/true (pinhole)": ("vsgym/PinholeServo-v0", {}),
     "features/true, kinematic": ("vsgym/PinholeServo-v0", {"control": "kinematic"}),
+    "features/true, ik=newton": ("vsgym/PinholeServo-v0", {"ik": "newton"}),
+    "kinematic, ik=newton": ("vsgym/PinholeServo-v0", {"control": "kinematic", "ik": "newton"}),
     "pinhole 128x128 detected": ("vsgym/PinholeServo-v0", {"feature_source": "detected"}),
     "fisheye 640x480 detected": ("vsgym/FisheyeServo-v0", {"feature_source": "detected"}),
 }

@@ -19,7 +19,7 @@ import pybullet as p
 from vsgym._checks import choice, float_array
 from vsgym._types import Pose, Twist
 from vsgym.envs.world import World
-from vsgym.geometry import adjoint, invert, make_pose, rotation_from_matrix
+from vsgym.geometry import adjoint, invert, make_pose, rotation_from_matrix, rotation_vector
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
@@ -30,6 +30,7 @@ XARM6_URDF = "xarm/xarm6_robot_white.urdf"
 DEFAULT_HAND_EYE: Pose = make_pose(np.eye(3), [0.0, 0.0, 0.04])
 
 ControlMode = Literal["velocity", "kinematic"]
+IKSolver = Literal["pybullet", "newton"]
 
 
 class Robot:
@@ -41,6 +42,10 @@ class Robot:
         control: "velocity" (motors + physics) or "kinematic" (joint integration).
         damping: damping factor of the least-squares inverse (in m and rad units).
         substeps: physics steps per control step in velocity mode.
+        ik: the inverse kinematics of ``inverse_kinematics``: "pybullet" (PyBullet's IK,
+            refined by Newton steps: the starts of the README's seeded tables) or
+            "newton" (Newton steps from the goal joints, PyBullet's IK where they stall:
+            starts within 5e-7 m and rad of "pybullet"'s, resets 2-3x faster).
     """
 
     def __init__(
@@ -51,9 +56,11 @@ class Robot:
         control: ControlMode = "velocity",
         damping: float = 0.01,
         substeps: int = 8,
+        ik: IKSolver = "pybullet",
     ) -> None:
         self.world = world
         self.control = choice("control", control, ("velocity", "kinematic"))
+        self.ik = choice("ik", ik, ("pybullet", "newton"))
         self.hand_eye = float_array("hand_eye", hand_eye, (4, 4))
         self.damping = damping
         self.substeps = substeps
@@ -221,22 +228,35 @@ class Robot:
     ) -> tuple[np.ndarray, float]:
         """Joint angles placing the camera at T_wc, and the residual pose error (m + rad).
 
-        PyBullet's IK on the last link, refined by a few damped Newton steps on the
-        camera pose (PyBullet's solver alone is approximate).
+        ``ik="pybullet"``: PyBullet's IK on the last link from ``q0`` (default the joints
+        now; ``iters`` iterations), refined by damped Newton steps on the camera pose
+        (PyBullet's solver alone is approximate). ``ik="newton"``: the Newton steps from
+        ``q0`` first, which converge in a few for a start near it, as the servo envs
+        draw; PyBullet's IK only where they stall (a far pose, a joint limit).
         """
+        saved = self.q  # reset_joints keeps it current
+        q0 = saved if q0 is None else np.array(q0, dtype=float)
+        q, err = None, np.inf
+        if self.ik == "newton":
+            q, err = self._newton(T_wc, q0)
+        if err >= _NEWTON_CONVERGED:
+            q, err = self._pybullet_ik(T_wc, q0, iters)
+        self.reset_joints(saved)
+        return q, err
+
+    def _pybullet_ik(self, T_wc: Pose, q0: np.ndarray, iters: int) -> tuple[np.ndarray, float]:
+        """PyBullet's IK from ``q0`` (its rest pose), then up to 50 Newton steps."""
         c = self.world.client_id
         T_link = T_wc @ self._cam_to_link
         pos, quat = T_link[:3, 3].tolist(), rotation_from_matrix(T_link[:3, :3]).as_quat().tolist()
-        saved = self.q  # reset_joints keeps it current
-        if q0 is not None:
-            self.reset_joints(q0)
+        self.reset_joints(q0)
         q = np.array(
             p.calculateInverseKinematics(
                 self.body,
                 self.ee_link,
                 pos,
                 quat,
-                restPoses=self.q.tolist(),  # the joints now: q0, or the pose as it was
+                restPoses=self.q.tolist(),
                 maxNumIterations=iters,
                 residualThreshold=1e-6,
                 physicsClientId=c,
@@ -246,7 +266,6 @@ class Robot:
         lower, upper = self.lower, self.upper
         q = np.minimum(np.maximum(q, lower), upper)  # np.clip without its Python wrappers
         err = np.inf
-        damping = 1e-6 * np.eye(6)
         R_goal, p_goal = T_wc[:3, :3], T_wc[:3, 3]
         for _ in range(50):
             self.reset_joints(q)
@@ -255,10 +274,41 @@ class Robot:
             dr = rotation_from_matrix(R_goal @ T[:3, :3].T).as_rotvec()
             # np.linalg.norm of a vector is sqrt(x.dot(x)): the same without its wrapper
             err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
-            if err < 1e-7:
+            if err < _IK_TOLERANCE:
                 break
             J = self.jacobian(q)
-            step = J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dr)))
+            step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, np.concatenate((dp, dr)))
             q = np.minimum(np.maximum(q + step, lower), upper)
-        self.reset_joints(saved)
         return q, err
+
+    def _newton(self, T_wc: Pose, q: np.ndarray) -> tuple[np.ndarray, float]:
+        """The best joints of up to 12 damped Newton steps from ``q``, and their pose error.
+
+        The steps stay in the joint limits and stop where the error no longer falls.
+        """
+        lower, upper = self.lower, self.upper
+        best = (q, np.inf)
+        R_goal, p_goal = T_wc[:3, :3], T_wc[:3, 3]
+        for _ in range(12):
+            self.reset_joints(q)
+            T = self.camera_pose()
+            dp = p_goal - T[:3, 3]
+            dr = rotation_vector(R_goal @ T[:3, :3].T)
+            err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
+            if err >= best[1]:  # at the floor of PyBullet's kinematics (1-2e-7), or lost
+                break
+            best = (q, err)
+            if err < _IK_TOLERANCE:
+                break
+            J = self.jacobian(q)
+            step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, np.concatenate((dp, dr)))
+            q = np.minimum(np.maximum(q + step, lower), upper)
+        return best
+
+
+_IK_TOLERANCE = 1e-7
+"""Pose error (m + rad) at which the Newton steps stop."""
+_NEWTON_CONVERGED = 1e-6
+"""``ik="newton"``: the pose error of the Newton steps from ``q0`` under which PyBullet's
+IK is not needed (the floor of PyBullet's kinematics, where the steps stall, is 1-2e-7)."""
+_NEWTON_DAMPING = 1e-6 * np.eye(6)

@@ -219,6 +219,10 @@ class EyeInHandCamera:
         self.camera = self.camera.zoomed(rate, dt)
 
     # --- measurements --------------------------------------------------------------------
+    def points_in_world(self) -> np.ndarray:
+        """(N, 3) target points in the world frame, where the target is now."""
+        return transform_points(self.world.target_pose, self.world.target.points)
+
     def points_in_camera(self, T_wc: Pose) -> np.ndarray:
         """(N, 3) target points in the frame of a camera at ``T_wc``."""
         return transform_points(invert(T_wc) @ self.world.target_pose, self.world.target.points)

@@ -227,6 +227,9 @@ class ServoEnv(gym.Env, EzPickle):
             ``reset``'s ``info["true_system"]`` holds the episode's draw. None
             (default): the same true system every episode.
         control: "velocity" (motors + physics) or "kinematic".
+        ik: the arm's inverse kinematics of the start poses: "pybullet" (the seeded
+            tables' starts) or "newton" (resets 2-3x faster, starts within 5e-7 m and
+            rad of "pybullet"'s; see ``vsgym.envs.robot.Robot``).
         max_speed, max_rotation_speed: twist of a unit action.
         success_translation, success_rotation: success tolerances (m, deg).
         lens: (f_min, f_max, max_rate) of the zoom lens, px and px/s (default
@@ -281,6 +284,7 @@ class ServoEnv(gym.Env, EzPickle):
         depth_error: float = 0.0,
         true_system: Any = None,
         control: Literal["velocity", "kinematic"] = "velocity",
+        ik: Literal["pybullet", "newton"] = "pybullet",
         max_speed: float = 0.1,
         max_rotation_speed: float = 0.5,
         success_translation: float = 0.002,
@@ -311,6 +315,7 @@ class ServoEnv(gym.Env, EzPickle):
             TwistAction(max_twist, zoom),
             lambda cam: FeatureObservation(task.n_points, obs_mode, cam, obs_image_size),
             control=control,
+            ik=ik,
             render_mode=render_mode,
             render_view=render_view,
             render_size=(render_width, render_height),
@@ -341,6 +346,7 @@ class ServoEnv(gym.Env, EzPickle):
         observation,
         *,
         control: str,
+        ik: str = "pybullet",
         render_mode: str | None,
         render_view: str = "camera",
         render_size: tuple[int | None, int | None] = (None, None),
@@ -361,7 +367,7 @@ class ServoEnv(gym.Env, EzPickle):
         camera0 = sensor.camera()
         self.observation = observation(camera0)
         self.world = World(gui=render_mode == "human")
-        self.robot = Robot(self.world, control=control, hand_eye=sensor.mount)
+        self.robot = Robot(self.world, control=control, hand_eye=sensor.mount, ik=ik)
         task.place(self.world)
         self.sensor = EyeInHandCamera(sensor, self.world, hide=(self.robot.body,))
         renders = render_mode is not None or self.observation.needs_image

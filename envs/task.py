@@ -42,6 +42,7 @@ from vsgym.geometry import (
     pose_error,
     pose_from_rotvec,
     relative_pose_error,
+    rotation_matrix,
     transform_points,
 )
 from vsgym.targets import TARGET_NAMES, Target, get_target
@@ -501,10 +502,18 @@ class ServoTask:
             RuntimeError: no such pose in 200 draws.
         """
         d, goal = self.difficulty, self.goal_pose()
+        R_goal, p_goal = goal[:3, :3], goal[:3, 3]
+        X_w = sensor.points_in_world()
+        camera = sensor.camera
         for _ in range(200):
             rv = rng.uniform(-1, 1, 3) * self.start_rotation * d
-            T = goal @ pose_from_rotvec(rv, rng.normal(0.0, 0.05 * d, 3))
-            if not sensor.camera.visible(sensor.points_in_camera(T)).all():
+            t = rng.normal(0.0, 0.05 * d, 3)
+            # most draws fail: a cheap test first, the exact one where it cannot reject
+            R = R_goal @ rotation_matrix(rv)
+            if _out_of_view(camera, (X_w - (p_goal + R_goal @ t)) @ R):
+                continue
+            T = goal @ pose_from_rotvec(rv, t)
+            if not camera.visible(sensor.points_in_camera(T)).all():
                 continue
             q, err = robot.inverse_kinematics(T, q_goal)
             if err < 1e-5:
@@ -726,3 +735,15 @@ def vertex_depth_errors(rng: np.random.Generator, depth_error: float, n_points: 
     max |d_i| = 1), whose worst direction is a vertex of the box.
     """
     return rng.uniform(0.0, depth_error) * rng.choice((-1.0, 1.0), n_points)
+
+
+def _out_of_view(camera: Camera, X: np.ndarray) -> bool:
+    """Whether a point of ``X`` (camera frame, (N, 3), to rounding) is out of view for sure.
+
+    Sure: 1 cm or more in front of the camera and over a pixel outside the image, which
+    rounding errors of 1e-15 m cannot bring in (they move such a pixel by 1e-8 px).
+    """
+    uv, valid = camera.project(X)
+    with np.errstate(invalid="ignore"):
+        out = (uv < -1.0) | (uv > camera._image_size + 1.0)
+    return bool((valid & (X[:, 2] > 0.01) & out.any(axis=1)).any())

@@ -19,6 +19,8 @@ from vsgym._types import FloatArray, Points3, Pose, Twist
 __all__ = [
     "make_pose",
     "pose_from_rotvec",
+    "rotation_matrix",
+    "rotation_vector",
     "invert",
     "transform_points",
     "skew",
@@ -85,6 +87,47 @@ def rotation_from_matrix(R: FloatArray) -> Rotation:
 
 
 _EYE3 = np.eye(3)
+
+
+def rotation_matrix(rotvec: FloatArray) -> FloatArray:
+    """The rotation matrix (3, 3) of one rotation vector theta*u (Rodrigues' formula).
+
+    On Python floats, a sixth of ``pose_from_rotvec``'s cost; equal to scipy's to
+    rounding (1e-16), not bit for bit.
+    """
+    x, y, z = np.asarray(rotvec, dtype=float).tolist()
+    theta = math.sqrt(x * x + y * y + z * z)
+    if theta == 0.0:
+        return np.eye(3)
+    half = 0.5 * theta
+    a = math.sin(theta) / theta
+    b = 2.0 * (math.sin(half) / theta) ** 2  # (1 - cos theta) / theta^2, exact at small theta
+    xx, yy, zz, xy, xz, yz = b * x * x, b * y * y, b * z * z, b * x * y, b * x * z, b * y * z
+    return np.array(
+        [
+            [1.0 - yy - zz, xy - a * z, xz + a * y],
+            [xy + a * z, 1.0 - xx - zz, yz - a * x],
+            [xz - a * y, yz + a * x, 1.0 - xx - yy],
+        ]
+    )
+
+
+def rotation_vector(R: FloatArray) -> FloatArray:
+    """The rotation vector theta*u (3,) of one (3, 3) rotation matrix, theta in [0, pi].
+
+    atan2(sin, cos) of the angle on Python floats, a tenth of scipy's cost; near pi,
+    where the axis is no longer the skew part's, scipy's ``as_rotvec``.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    a, b, c = r21 - r12, r02 - r20, r10 - r01  # 2 sin(theta) u
+    cos = 0.5 * ((r00 + r11 + r22) - 1.0)
+    if cos < -0.9:
+        return rotation_from_matrix(R).as_rotvec()
+    s2 = math.sqrt(a * a + b * b + c * c)  # 2 sin(theta)
+    if s2 == 0.0:
+        return np.zeros(3)
+    k = math.atan2(0.5 * s2, cos) / s2
+    return np.array([a * k, b * k, c * k])
 
 
 def invert(T: Pose) -> Pose:

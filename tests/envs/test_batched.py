@@ -31,6 +31,9 @@ class _Sensor:
     def __init__(self, camera, task):
         self.camera, self.task = camera, task
 
+    def points_in_world(self):
+        return transform_points(self.task.T_wt0, self.task.target.points)
+
     def points_in_camera(self, T):
         return transform_points(invert(T) @ self.task.T_wt0, self.task.target.points)
 

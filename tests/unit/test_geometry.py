@@ -10,6 +10,8 @@ from vsgym.geometry import (
     make_pose,
     pose_error,
     pose_from_rotvec,
+    rotation_matrix,
+    rotation_vector,
     se3_exp,
     skew,
     transform_points,
@@ -80,6 +82,19 @@ def test_pose_error():
     np.testing.assert_allclose(r, [0, np.deg2rad(30)], atol=1e-15)
     tiny = pose_from_rotvec([1e-9, 0, 0], [0, 0, 0])
     assert pose_error(tiny, T_ref)[1] == pytest.approx(1e-9, rel=1e-6)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-6, 1e-3, 0.5, 2.0, 2.9, 3.1, np.pi])
+def test_rotation_matrix_and_vector_are_scipys_to_rounding(angle):
+    rng = np.random.default_rng(0)
+    for axis in rng.normal(size=(20, 3)):
+        rv = angle * axis / np.linalg.norm(axis)
+        R = Rotation.from_rotvec(rv).as_matrix()
+        np.testing.assert_allclose(rotation_matrix(rv), R, rtol=0, atol=2e-15)
+        back = rotation_vector(R)
+        if angle < np.pi:  # at pi, u and -u are the same rotation
+            np.testing.assert_allclose(back, rv, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(rotation_matrix(back), R, rtol=0, atol=1e-14)
 
 
 def test_bad_shapes_raise():

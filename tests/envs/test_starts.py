@@ -1,0 +1,83 @@
+"""The start draw of the servo envs: its cheap view test and the arm's two IK solvers."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import vsgym.envs  # noqa: F401
+from vsgym.cameras import BrownConradyCamera, PinholeCamera, UnifiedCamera
+from vsgym.envs import task as task_module
+
+FAST = {"control": "kinematic"}
+
+
+def starts(env, seeds):
+    """Joint angles and camera pose of each seed's reset."""
+    out = []
+    for s in seeds:
+        env.reset(seed=s)
+        u = env.unwrapped
+        out.append((u.robot.q.copy(), u.robot.camera_pose()))
+    return out
+
+
+@pytest.mark.parametrize(
+    "camera",
+    [
+        PinholeCamera(600.0, 320.0, 240.0, 640, 480),
+        UnifiedCamera(400.0, 320.0, 240.0, 640, 480, xi=1.71),
+        BrownConradyCamera(600.0, 320.0, 240.0, 640, 480, k1=-0.3, k2=0.1),
+    ],
+    ids=["pinhole", "unified", "brown-conrady"],
+)
+def test_the_cheap_view_test_never_rejects_points_in_view(camera):
+    rng = np.random.default_rng(0)
+    rejected = 0
+    for _ in range(3000):
+        X = rng.normal([0.0, 0.0, 0.4], [0.3, 0.3, 0.4], (4, 3))
+        if task_module._out_of_view(camera, X):
+            rejected += 1
+            assert not camera.visible(X).all()
+    if not isinstance(camera, UnifiedCamera):  # a fisheye sees most of what is in front
+        assert rejected > 1000  # it does the work: most of these draws are out of view
+
+
+@pytest.mark.parametrize("env_id", ["vsgym/PinholeServo-v0", "vsgym/FisheyeServo-v0"])
+def test_the_cheap_view_test_changes_no_start(env_id, monkeypatch):
+    env = gym.make(env_id, **FAST)
+    calls = []
+    cheap = task_module._out_of_view
+
+    def counted(camera, X):
+        calls.append(cheap(camera, X))
+        return calls[-1]
+
+    monkeypatch.setattr(task_module, "_out_of_view", counted)
+    with_it = starts(env, range(15))
+    monkeypatch.setattr(task_module, "_out_of_view", lambda camera, X: False)
+    without = starts(env, range(15))
+    for (q1, T1), (q2, T2) in zip(with_it, without, strict=True):
+        assert np.array_equal(q1, q2) and np.array_equal(T1, T2)  # bit for bit
+    if env_id == "vsgym/PinholeServo-v0":
+        assert sum(calls) > len(calls) / 2  # most pinhole draws end at the cheap test
+
+
+def test_newton_ik_draws_the_same_starts_to_5e7():
+    exact = starts(gym.make("vsgym/PinholeServo-v0", **FAST), range(30))
+    newton = starts(gym.make("vsgym/PinholeServo-v0", ik="newton", **FAST), range(30))
+    for (_, T1), (_, T2) in zip(exact, newton, strict=True):
+        np.testing.assert_allclose(T2, T1, rtol=0, atol=5e-7)
+
+
+def test_newton_ik_falls_back_to_pybullet_far_from_q0():
+    env = gym.make("vsgym/PinholeServo-v0", ik="newton", **FAST).unwrapped
+    robot = env.robot
+    q, err = robot.inverse_kinematics(env.T_wc_goal, np.zeros(robot.n))  # far: the home pose
+    assert err < 1e-6
+    robot.reset_joints(q)
+    np.testing.assert_allclose(robot.camera_pose(), env.T_wc_goal, atol=1e-6)
+
+
+def test_an_unknown_ik_solver_raises():
+    with pytest.raises(ValueError, match="ik"):
+        gym.make("vsgym/PinholeServo-v0", ik="fast")
