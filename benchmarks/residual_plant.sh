@@ -97,3 +97,19 @@ for tb in "Tahri6 tahri6-it-constant it current constant" "Malis7 malis7-points-
       --json $OUT/ood/$t-residual-$k.json
   done
 done
+
+# 21 Dec 2026: tahri6's residual trained on the 1.5x box itself, first as above (seeds 0
+# and 1), then with the shipped square residual's error observation and penalty (3 seeds);
+# the 1.5x map of the latter beside its base (4 min with two workers).
+X15="base=it base_interaction=current base_depth=constant error_scale=1.5"
+{
+  for seed in 0 1; do echo "$T6 --env-kwargs $X15 --seed $seed --log-folder $OUT/tahri6-it-constant-x1.5"; done
+  for seed in 0 1 2; do
+    echo "$T6 --env-kwargs $X15 error_gain=50 failure_penalty=40 --seed $seed --log-folder $OUT/tahri6-it-constant-x1.5-gain50"
+  done
+} | xargs -P 2 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON"
+$V/vsgym study robustness-learned $T6 --policies analytic,residual \
+  --residual-model "$(models tahri6-it-constant-x1.5-gain50)" --controller it/current/constant \
+  --depth-imbalance 0.25 --env-kwargs $X15 error_gain=50 failure_penalty=40 \
+  --x focal:-0.9:0.9 --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --workers 2 \
+  --json $OUT/maps/tahri6-x1.5-gain50.json --out $OUT/maps/tahri6-x1.5-gain50
