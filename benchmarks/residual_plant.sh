@@ -113,3 +113,11 @@ $V/vsgym study robustness-learned $T6 --policies analytic,residual \
   --depth-imbalance 0.25 --env-kwargs $X15 error_gain=50 failure_penalty=40 \
   --x focal:-0.9:0.9 --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --workers 2 \
   --json $OUT/maps/tahri6-x1.5-gain50.json --out $OUT/maps/tahri6-x1.5-gain50
+# the same on malis7's best base (9-9.5 min per run)
+M15="base=points base_interaction=current base_depth=constant error_scale=1.5 error_gain=50 failure_penalty=40"
+for seed in 0 1 2; do echo "$M7 --env-kwargs $M15 --seed $seed --log-folder $OUT/malis7-points-constant-x1.5-gain50"; done \
+  | xargs -P 2 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON"
+$V/vsgym study robustness-learned $M7 --policies analytic,residual \
+  --residual-model "$(models malis7-points-constant-x1.5-gain50)" --controller points/current/constant \
+  --depth-imbalance 0.25 --env-kwargs $M15 --x focal:-0.9:0.9 --y depthdist:-0.6:0.6 --grid 5 \
+  --episodes-per-cell 10 --workers 2 --json $OUT/maps/malis7-x1.5-gain50.json --out $OUT/maps/malis7-x1.5-gain50
