@@ -263,22 +263,13 @@ class Robot:
                 **self._ik_limits,
             )
         )
-        lower, upper = self.lower, self.upper
-        q = np.minimum(np.maximum(q, lower), upper)  # np.clip without its Python wrappers
+        q = np.minimum(np.maximum(q, self.lower), self.upper)  # np.clip without its wrappers
         err = np.inf
-        R_goal, p_goal = T_wc[:3, :3], T_wc[:3, 3]
         for _ in range(50):
-            self.reset_joints(q)
-            T = self.camera_pose()
-            dp = p_goal - T[:3, 3]
-            dr = rotation_from_matrix(R_goal @ T[:3, :3].T).as_rotvec()
-            # np.linalg.norm of a vector is sqrt(x.dot(x)): the same without its wrapper
-            err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
+            err, e = self._pose_residual(T_wc, q, _scipy_rotation_vector)
             if err < _IK_TOLERANCE:
                 break
-            J = self.jacobian(q)
-            step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, np.concatenate((dp, dr)))
-            q = np.minimum(np.maximum(q + step, lower), upper)
+            q = self._newton_step(q, e)
         return q, err
 
     def _newton(self, T_wc: Pose, q: np.ndarray) -> tuple[np.ndarray, float]:
@@ -286,24 +277,39 @@ class Robot:
 
         The steps stay in the joint limits and stop where the error no longer falls.
         """
-        lower, upper = self.lower, self.upper
         best = (q, np.inf)
-        R_goal, p_goal = T_wc[:3, :3], T_wc[:3, 3]
         for _ in range(12):
-            self.reset_joints(q)
-            T = self.camera_pose()
-            dp = p_goal - T[:3, 3]
-            dr = rotation_vector(R_goal @ T[:3, :3].T)
-            err = math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr))
+            err, e = self._pose_residual(T_wc, q, rotation_vector)
             if err >= best[1]:  # at the floor of PyBullet's kinematics (1-2e-7), or lost
                 break
             best = (q, err)
             if err < _IK_TOLERANCE:
                 break
-            J = self.jacobian(q)
-            step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, np.concatenate((dp, dr)))
-            q = np.minimum(np.maximum(q + step, lower), upper)
+            q = self._newton_step(q, e)
         return best
+
+    def _pose_residual(self, T_wc: Pose, q: np.ndarray, log) -> tuple[float, np.ndarray]:
+        """The camera's pose error at joints ``q``: m + rad, and (dp, dr) (6,).
+
+        ``log``: the rotation vector of a rotation matrix. Leaves the arm at ``q``.
+        """
+        self.reset_joints(q)
+        T = self.camera_pose()
+        dp = T_wc[:3, 3] - T[:3, 3]
+        dr = log(T_wc[:3, :3] @ T[:3, :3].T)
+        # np.linalg.norm of a vector is sqrt(x.dot(x)): the same without its wrapper
+        return math.sqrt(dp.dot(dp)) + math.sqrt(dr.dot(dr)), np.concatenate((dp, dr))
+
+    def _newton_step(self, q: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """One damped Newton step from ``q`` on the pose error ``e``, in the joint limits."""
+        J = self.jacobian(q)
+        step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, e)
+        return np.minimum(np.maximum(q + step, self.lower), self.upper)
+
+
+def _scipy_rotation_vector(R: np.ndarray) -> np.ndarray:
+    """The rotation vector of R by scipy: the ``ik="pybullet"`` path's, for its bits."""
+    return rotation_from_matrix(R).as_rotvec()
 
 
 _IK_TOLERANCE = 1e-7
