@@ -222,24 +222,47 @@ def select_triangles(
     if X.ndim != 2 or len(X) < 4:
         raise ValueError(f"select_triangles needs (N, 3) points with N >= 4, got {X.shape}")
     choice("translation", translation, TRANSLATION_FEATURES)
+    return _select_triangles(np.ascontiguousarray(X).tobytes(), int(n), translation)
+
+
+_COMBINATIONS_PER_BATCH = 1 << 15
+"""Triangle sets scored per batch of ``_select_triangles`` (bounds its memory for large N)."""
+
+
+@functools.lru_cache(maxsize=64)
+def _select_triangles(X_bytes: bytes, n: int, translation: str) -> tuple[tuple[int, ...], ...]:
+    """``select_triangles`` of the points in ``X_bytes``, scored in batches of sets.
+
+    Cached: an env's base controller is rebuilt every episode on the same nominal target,
+    and 7 points have 52360 sets of 4 among their 35 triangles (3 s one by one). The first
+    set of the highest ratio wins, in ``itertools.combinations`` order, as one by one.
+    """
+    X = np.frombuffer(X_bytes).reshape(-1, 3)
     r = np.linalg.norm(X, axis=1)
     s = X / r[:, None]
     tri = np.array(list(itertools.combinations(range(len(X)), 3)))
     f, grad = _translation_invariants(s, tri, translation)
     Lv = np.einsum("tkc,tkcj->tj", grad, sphere_point_interaction(s, r)[tri])[:, :3]
     centroids = s[tri].mean(axis=1)
+    finite = np.isfinite(f)
+    Lv[~finite] = 0.0  # never chosen; keeps the SVDs of a batch finite
+    combos = itertools.combinations(range(len(tri)), n)
     best, best_ratio = None, -1.0
-    for combo in itertools.combinations(range(len(tri)), n):
-        idx = list(combo)
-        if not np.all(np.isfinite(f[idx])):
-            continue
+    while True:
+        chunk = itertools.islice(combos, _COMBINATIONS_PER_BATCH)
+        idx = np.fromiter(itertools.chain.from_iterable(chunk), dtype=np.intp).reshape(-1, n)
+        if not len(idx):
+            break
         c = centroids[idx]
-        sv_c = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
-        if sv_c[1] <= 1e-2 * sv_c[0]:  # collinear centroids
-            continue
+        sv_c = np.linalg.svd(c - c.mean(axis=1, keepdims=True), compute_uv=False)
         sv = np.linalg.svd(Lv[idx], compute_uv=False)
-        if sv[-1] / sv[0] > best_ratio:
-            best, best_ratio = combo, sv[-1] / sv[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = sv[:, -1] / sv[:, 0]
+        valid = finite[idx].all(axis=1) & ~(sv_c[:, 1] <= 1e-2 * sv_c[:, 0])  # not collinear
+        ratio = np.where(valid & ~np.isnan(ratio), ratio, -np.inf)
+        k = int(np.argmax(ratio))
+        if ratio[k] > best_ratio:
+            best, best_ratio = idx[k], ratio[k]
     if best is None:
         raise ValueError("no set of non-degenerate triangles with non-collinear centroids")
     return tuple(tuple(int(v) for v in tri[i]) for i in best)

@@ -216,6 +216,55 @@ def test_triangle_selection():
     assert len(make_features("sdelta-all", CAMERAS["pinhole"], tgt).triangles) == 20
 
 
+def _one_by_one(X, n, translation):
+    """The selection's definition, scored set by set (the batched one must agree)."""
+    from vsgym.controllers.sphere import _translation_invariants
+
+    r = np.linalg.norm(X, axis=1)
+    s = X / r[:, None]
+    tri = np.array(list(itertools.combinations(range(len(X)), 3)))
+    f, grad = _translation_invariants(s, tri, translation)
+    Lv = np.einsum("tkc,tkcj->tj", grad, sphere_point_interaction(s, r)[tri])[:, :3]
+    best, best_ratio = None, -1.0
+    for combo in itertools.combinations(range(len(tri)), n):
+        idx = list(combo)
+        if not np.all(np.isfinite(f[idx])):
+            continue
+        c = s[tri[idx]].mean(axis=1)
+        sv_c = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
+        if sv_c[1] <= 1e-2 * sv_c[0]:
+            continue
+        sv = np.linalg.svd(Lv[idx], compute_uv=False)
+        if sv[-1] / sv[0] > best_ratio:
+            best, best_ratio = combo, sv[-1] / sv[0]
+    return None if best is None else tuple(tuple(int(v) for v in tri[i]) for i in best)
+
+
+def test_triangle_selection_in_batches_equals_one_by_one(monkeypatch):
+    import vsgym.controllers.sphere as sphere
+
+    monkeypatch.setattr(sphere, "_COMBINATIONS_PER_BATCH", 7)  # many batches, a short last
+    sphere._select_triangles.cache_clear()
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        X = rng.normal(size=(int(rng.integers(4, 7)), 3)) * 0.1 + [0, 0, 0.5]
+        if k % 3 == 0:
+            X[:, 2] = 0.5  # planar and fronto-parallel: ties between sets
+        if k % 4 == 1:
+            X[1] = X[0]  # a repeated point: degenerate triangles, skipped
+        for translation, n in (("sdelta", 4), ("it", 3)):
+            expected = _one_by_one(X, n, translation)
+            if expected is None:  # too few good triangles among the points
+                with pytest.raises(ValueError, match="no set of non-degenerate triangles"):
+                    select_triangles(X, n, translation)
+            else:
+                assert select_triangles(X, n, translation) == expected
+    X = transform_points(invert(get_target("tahri6").desired_pose), get_target("tahri6").points)
+    before = sphere._select_triangles.cache_info().hits
+    assert select_triangles(X) == select_triangles(X.copy()) == _one_by_one(X, 4, "sdelta")
+    assert sphere._select_triangles.cache_info().hits == before + 1  # the same points: reused
+
+
 def test_bad_inputs():
     cam = CAMERAS["pinhole"]
     with pytest.raises(ValueError, match="need the target"):
