@@ -134,6 +134,12 @@ def _runs(log_folder: Path, algo: str, env_id: str) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+def _next_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
+    """The run folder after the highest-numbered one of ``env_id`` and ``algo``."""
+    runs = _runs(log_folder, algo, env_id)
+    return Path(log_folder) / algo / f"{run_dir_name(env_id)}_{runs[-1][0] + 1 if runs else 1}"
+
+
 def latest_run_dir(log_folder: str | os.PathLike, algo: str, env_id: str) -> Path | None:
     """The run folder of ``env_id`` and ``algo`` with the highest number, else None."""
     runs = _runs(Path(log_folder), algo, env_id)
@@ -687,6 +693,7 @@ def train(
     if resume and (overrides or run_dir is not None):
         raise ValueError("overrides and run_dir are for a new run, not with resume")
 
+    numbered = False  # a new run's folder numbered here, not given
     if resume:
         run_dir = latest_run_dir(log_folder, algo, env_id) if resume is True else Path(resume)
         if run_dir is None or not (run_dir / "config.yml").is_file():
@@ -743,10 +750,9 @@ def train(
         config = dataclasses.replace(config, **given)
         if overrides:
             config = apply_overrides(config, algo, overrides)
-        if run_dir is None:
-            runs = _runs(log_folder, algo, env_id)
-            number = runs[-1][0] + 1 if runs else 1
-            run_dir = log_folder / algo / f"{run_dir_name(env_id)}_{number}"
+        numbered = run_dir is None
+        if numbered:
+            run_dir = _next_run_dir(log_folder, algo, env_id)
         run_dir = Path(run_dir)
         if run_dir.exists():
             raise ValueError(f"run folder {str(run_dir)!r} exists already")
@@ -769,7 +775,15 @@ def train(
     if resume:
         _write_yaml(run_dir / f"args-resume-{n_resume}.yml", args)
     else:
-        run_dir.mkdir(parents=True, exist_ok=False)
+        while True:
+            try:
+                run_dir.mkdir(parents=True, exist_ok=False)
+                break
+            except FileExistsError:
+                if not numbered:
+                    raise ValueError(f"run folder {str(run_dir)!r} exists already") from None
+                # a run started beside this one took the number meanwhile: the next free one
+                run_dir = _next_run_dir(log_folder, algo, env_id)
         _write_yaml(run_dir / "args.yml", args)
     _write_yaml(run_dir / "config.yml", config_to_dict(config))
     _append_command(run_dir, command)

@@ -237,6 +237,27 @@ def test_tiny_ppo_run_writes_the_run_folder(tmp_path, capsys, tiny_ppo):
     assert tiny_train(tmp_path, hp).run_dir.name == "vsgym-PinholeServo-v0_2"
 
 
+def test_a_run_started_beside_another_takes_the_next_free_folder(tmp_path, tiny_ppo, monkeypatch):
+    import importlib
+
+    # vsgym.training.train, the attribute, is the function: the module by its name
+    train_module = importlib.import_module("vsgym.training.train")
+    real = train_module.make_env
+    taken = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+
+    def another_run_claims_the_number_meanwhile(env_id, **kwargs):
+        taken.mkdir(parents=True, exist_ok=True)  # as a run started at the same time does
+        return real(env_id, **kwargs)
+
+    monkeypatch.setattr(train_module, "make_env", another_run_claims_the_number_meanwhile)
+    result = tiny_train(tmp_path, tiny_ppo, timesteps=64, final_episodes=0)
+    assert result.run_dir.name == "vsgym-PinholeServo-v0_2"
+    assert not any(taken.iterdir())  # the other run's folder is left alone
+    # a folder given by name is never renumbered
+    with pytest.raises(ValueError, match="exists already"):
+        tiny_train(tmp_path, tiny_ppo, timesteps=64, run_dir=taken)
+
+
 class Kill(BaseCallback):
     """Crash training after ``at`` steps, like a killed process (no clean-up)."""
 
