@@ -780,10 +780,10 @@ def train(
                 run_dir.mkdir(parents=True, exist_ok=False)
                 break
             except FileExistsError:
-                if not numbered:
-                    raise ValueError(f"run folder {str(run_dir)!r} exists already") from None
-                # a run started beside this one took the number meanwhile: the next free one
-                run_dir = _next_run_dir(log_folder, algo, env_id)
+                taken, run_dir = run_dir, _next_run_dir(log_folder, algo, env_id)
+                # numbered: a run started beside this one took it meanwhile, take the next
+                if not numbered or run_dir == taken:  # given, or a file of that name
+                    raise ValueError(f"run folder {str(taken)!r} exists already") from None
         _write_yaml(run_dir / "args.yml", args)
     _write_yaml(run_dir / "config.yml", config_to_dict(config))
     _append_command(run_dir, command)

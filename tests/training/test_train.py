@@ -243,19 +243,28 @@ def test_a_run_started_beside_another_takes_the_next_free_folder(tmp_path, tiny_
     # vsgym.training.train, the attribute, is the function: the module by its name
     train_module = importlib.import_module("vsgym.training.train")
     real = train_module.make_env
-    taken = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+    runs = tmp_path / "logs" / "ppo"
+    meanwhile = []  # what a run started at the same time creates while this one checks its env
 
-    def another_run_claims_the_number_meanwhile(env_id, **kwargs):
-        taken.mkdir(parents=True, exist_ok=True)  # as a run started at the same time does
+    def another_run_starts_meanwhile(env_id, **kwargs):
+        for make in meanwhile:
+            make()
+        meanwhile.clear()
         return real(env_id, **kwargs)
 
-    monkeypatch.setattr(train_module, "make_env", another_run_claims_the_number_meanwhile)
+    monkeypatch.setattr(train_module, "make_env", another_run_starts_meanwhile)
+    taken = runs / "vsgym-PinholeServo-v0_1"
+    meanwhile.append(lambda: taken.mkdir(parents=True))
     result = tiny_train(tmp_path, tiny_ppo, timesteps=64, final_episodes=0)
     assert result.run_dir.name == "vsgym-PinholeServo-v0_2"
     assert not any(taken.iterdir())  # the other run's folder is left alone
     # a folder given by name is never renumbered
     with pytest.raises(ValueError, match="exists already"):
         tiny_train(tmp_path, tiny_ppo, timesteps=64, run_dir=taken)
+    # a file of the next run's name, made meanwhile: an error, not an endless renumbering
+    meanwhile.append(lambda: (runs / "vsgym-PinholeServo-v0_3").write_text("not a run"))
+    with pytest.raises(ValueError, match="v0_3' exists already"):
+        tiny_train(tmp_path, tiny_ppo, timesteps=64)
 
 
 class Kill(BaseCallback):
