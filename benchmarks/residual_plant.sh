@@ -121,3 +121,63 @@ $V/vsgym study robustness-learned $M7 --policies analytic,residual \
   --residual-model "$(models malis7-points-constant-x1.5-gain50)" --controller points/current/constant \
   --depth-imbalance 0.25 --env-kwargs $M15 --x focal:-0.9:0.9 --y depthdist:-0.6:0.6 --grid 5 \
   --episodes-per-cell 10 --workers 2 --json $OUT/maps/malis7-x1.5-gain50.json --out $OUT/maps/malis7-x1.5-gain50
+
+# 22 Dec 2026: tahri6 in the training box with the error x50 observed and a failure
+# penalty of 40: residual PPO on the best base and pure RL, 3 seeds each (pure RL 11-13
+# min per run; the residuals stopped at the 30-minute budget, 150-190k steps, and then
+# evaluated on the test seeds as vsgym train does at its end); their maps in the box.
+G="error_gain=50 failure_penalty=40"
+{
+  for seed in 0 1 2; do
+    echo "$T6 --env-kwargs base=none residual_scale=1.0 $G --seed $seed --log-folder $OUT/tahri6-rl-gain50"
+    echo "$T6 --env-kwargs base=it base_interaction=current base_depth=constant $G --seed $seed --log-folder $OUT/tahri6-it-constant-gain50"
+  done
+} | xargs -P 2 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
+for run in $OUT/tahri6-it-constant-gain50/ppo/*; do
+  [ -f $run/final_evaluation.json ] || $V/python -c "from pathlib import Path; import yaml; \
+from vsgym.training.train import final_evaluation; a = yaml.safe_load(open('$run/args.yml')); \
+final_evaluation(Path('$run'), a['env'], a['env_kwargs'], 100)"
+done
+$V/vsgym study robustness-learned $T6 --policies analytic,residual \
+  --residual-model "$(models tahri6-it-constant-gain50)" --controller it/current/constant \
+  --depth-imbalance 0.25 --env-kwargs $G --x focal:-0.6:0.6 --y depthdist:-0.4:0.4 --grid 5 \
+  --episodes-per-cell 10 --workers 2 --json $OUT/maps/tahri6-gain50.json --out $OUT/maps/tahri6-gain50
+
+# Where eig(Q) of the best bases is unstable at all (the analytic map, the study's camera,
+# F = 800 px): nowhere over focal -95..+300 % x depthdist +-95 % or pp +-200 px x depth
+# -90..+300 %; only at principal-point errors near one focal length.
+for ct in "it/current/constant tahri6" "points/current/constant malis7"; do
+  read -r c t <<< "$ct"
+  $V/vsgym study robustness --controller $c --target $t --x focal:-0.95:3 --y depthdist:-0.95:0.95 --grid 11 --no-empirical
+  $V/vsgym study robustness --controller $c --target $t --x pp:-1000:1000 --y focal:-0.6:0.6 --grid 21 \
+    --no-empirical --json docs/robustness-eig-pp-$t-${c%%/*}.json
+done
+
+# malis7 with principal-point errors up to +-120 px (0.94 F) added to the env's box: the
+# analytic family on training seeds 0-49 (the best: sdelta/current/constant, 20 %), then
+# residual PPO on it with the error x50 observed, 3 seeds, and the map over pp +-160 px
+# (1.25 F: the outer columns out of the box, where the point law's eig(Q) is unstable).
+P="pp_error=120"
+for v in points/current/constant points/desired/constant points/mean/constant points/current/desired \
+         points/current/estimated sdelta/current/constant it/current/constant it/desired/constant \
+         invariant/current/estimated invariant/desired/desired invariant/mean/estimated; do
+  IFS=/ read -r f i d <<< "$v"
+  $V/vsgym evaluate $M7 --controller zero --episodes 50 --seed 0 \
+    --env-kwargs base=$f base_interaction=$i base_depth=$d $P --json $OUT/select/malis7-pp120-$f-$i-$d.json
+done
+MP="base=sdelta base_interaction=current base_depth=constant $P $G"
+for seed in 0 1 2; do echo "$M7 --env-kwargs $MP --seed $seed --log-folder $OUT/malis7-sdelta-constant-pp120-gain50"; done \
+  | xargs -P 2 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
+$V/vsgym study robustness-learned $M7 --policies analytic,residual \
+  --residual-model "$(models malis7-sdelta-constant-pp120-gain50)" --controller sdelta/current/constant \
+  --variants points/current/constant,points/current/estimated,sdelta/current/constant,it/current/constant,invariant/current/estimated \
+  --select-episodes 50 --depth-imbalance 0.25 --env-kwargs $MP --x pp:-160:160 --y focal:-0.6:0.6 \
+  --grid 5 --episodes-per-cell 10 --workers 2 --json $OUT/maps/malis7-pp120.json --out $OUT/maps/malis7-pp120
+# the point law alone over pp +-160 px (9x9): only the pp = 0 column reaches 90 %
+$V/vsgym study robustness-learned $M7 --policies analytic --controller points/current/constant \
+  --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 9 --episodes-per-cell 10 \
+  --json $OUT/maps/malis7-pp-analytic.json
+# the paired test outcomes of docs/residual-gain50-runs.json (the base alone, then each model)
+for folder in tahri6-it-constant-gain50 tahri6-rl-gain50 malis7-sdelta-constant-pp120-gain50; do
+  $V/python benchmarks/paired_heldout.py $OUT/$folder/ppo/* --json $OUT/paired-$folder.json
+done

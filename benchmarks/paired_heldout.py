@@ -1,0 +1,92 @@
+"""Residual models against their base on the same held-out seeds: success, McNemar, steps.
+
+Runs the base alone (the zero correction) and each model (``best_model.zip`` of a run
+folder, or a zip) on the test seeds 20000-20099 of the env the models were trained on,
+with their record's ``env_kwargs`` (every model must have the same ones), and prints per
+model its success rate, the paired McNemar test against the base and the median steps
+of its successes. ``--json`` writes the per-episode outcomes ([success, steps, end
+reason]) beside the summary.
+
+    python benchmarks/paired_heldout.py runs/x/ppo/*_1 runs/x/ppo/*_2 --workers 2 --json p.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from vsgym.envs.evaluation import evaluate_policy
+from vsgym.envs.policies import ModelPolicy, ZeroAction
+from vsgym.io import write_json
+from vsgym.stats import paired_against
+from vsgym.training.train import TEST_SEED
+
+
+def model_zip(path: Path) -> Path:
+    """The run folder's best model (else its final one), or the zip itself."""
+    if path.is_dir():
+        best = path / "best_model.zip"
+        return best if best.is_file() else path / "model.zip"
+    return path
+
+
+def record(zip_path: Path) -> dict:
+    """The model's record (``best_model.json`` beside ``best_model.zip``)."""
+    return json.loads(zip_path.with_suffix(".json").read_text())
+
+
+def outcomes(result) -> list[list]:
+    """[success, steps, end reason] of each episode."""
+    return [[bool(e.success), int(e.steps), e.end_reason] for e in result.episodes]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("models", nargs="+", type=Path, help="run folders or model zips")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=TEST_SEED)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    zips = [model_zip(m) for m in args.models]
+    records = [record(z) for z in zips]
+    env_id, kwargs = records[0]["env_id"], records[0]["env_kwargs"]
+    for z, r in zip(zips, records):
+        if (r["env_id"], r["env_kwargs"]) != (env_id, kwargs):
+            raise ValueError(f"{z} was trained on {r['env_id']} {r['env_kwargs']}, not {kwargs}")
+    run = dict(seed=args.seed, env_kwargs=kwargs, workers=args.workers)
+    rows = [{"label": "base", "successes": [], "policy": ZeroAction()}]
+    rows += [{"label": str(z), "policy": ModelPolicy(z)} for z in zips]
+    for row in rows:
+        result = evaluate_policy(env_id, row.pop("policy"), args.episodes, **run)
+        row["episodes"] = outcomes(result)
+        row["successes"] = [e[0] for e in row["episodes"]]
+        steps = [e[1] for e in row["episodes"] if e[0]]
+        row["success_rate"] = float(np.mean(row["successes"]))
+        row["median_steps"] = float(np.median(steps)) if steps else None
+    paired_against(rows[1:], rows[0])
+    print(f"{env_id} {kwargs}, seeds {args.seed}-{args.seed + args.episodes - 1}")
+    for row in rows:
+        vs = row.get("vs_reference")
+        pair = (
+            f"; base only {vs['reference_only']}, this only {vs['this_only']}, "
+            f"McNemar p = {vs['mcnemar_p']:.3g}"
+            if vs
+            else ""
+        )
+        print(f"  {row['label']}: {row['success_rate']:.0%}, median steps "
+              f"{row['median_steps']}{pair}")  # fmt: skip
+    if args.json is not None:
+        for row in rows:
+            del row["successes"]
+        write_json(args.json, {"env": env_id, "env_kwargs": kwargs, "seed": args.seed,
+                               "note": "per episode: [success, steps, end reason]",
+                               "rows": rows})  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
