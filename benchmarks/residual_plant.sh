@@ -157,14 +157,16 @@ done
 # analytic family on training seeds 0-49 (the best: sdelta/current/constant, 20 %), then
 # residual PPO on it with the error x50 observed, 3 seeds, and the map over pp +-160 px
 # (1.25 F: the outer columns out of the box, where the point law's eig(Q) is unstable).
-P="pp_error=120"
+for P in pp_error=120 pp_error=40; do
 for v in points/current/constant points/desired/constant points/mean/constant points/current/desired \
          points/current/estimated sdelta/current/constant it/current/constant it/desired/constant \
          invariant/current/estimated invariant/desired/desired invariant/mean/estimated; do
   IFS=/ read -r f i d <<< "$v"
   $V/vsgym evaluate $M7 --controller zero --episodes 50 --seed 0 \
-    --env-kwargs base=$f base_interaction=$i base_depth=$d $P --json $OUT/select/malis7-pp120-$f-$i-$d.json
+    --env-kwargs base=$f base_interaction=$i base_depth=$d $P --json $OUT/select/malis7-pp${P#pp_error=}-$f-$i-$d.json
 done
+done
+P="pp_error=120"
 MP="base=sdelta base_interaction=current base_depth=constant $P $G"
 for seed in 0 1 2; do echo "$M7 --env-kwargs $MP --seed $seed --log-folder $OUT/malis7-sdelta-constant-pp120-gain50"; done \
   | xargs -P 2 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
@@ -181,3 +183,15 @@ $V/vsgym study robustness-learned $M7 --policies analytic --controller points/cu
 for folder in tahri6-it-constant-gain50 tahri6-rl-gain50 malis7-sdelta-constant-pp120-gain50; do
   $V/python benchmarks/paired_heldout.py $OUT/$folder/ppo/* --json $OUT/paired-$folder.json
 done
+# the same on a +-40 px box (0.31 F), where the point law half works: it is the best of the
+# family there (66 % on the training seeds, tied with points/mean/constant)
+MP="base=points base_interaction=current base_depth=constant pp_error=40 $G"
+for seed in 0 1 2; do echo "$M7 --env-kwargs $MP --seed $seed --log-folder $OUT/malis7-points-constant-pp40-gain50"; done \
+  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
+$V/python benchmarks/paired_heldout.py $OUT/malis7-points-constant-pp40-gain50/ppo/* \
+  --json $OUT/paired-malis7-points-constant-pp40-gain50.json
+$V/vsgym study robustness-learned $M7 --policies analytic,residual \
+  --residual-model "$(models malis7-points-constant-pp40-gain50)" --controller points/current/constant \
+  --variants points/current/constant,points/mean/constant,it/desired/constant \
+  --select-episodes 50 --depth-imbalance 0.25 --env-kwargs $MP --x pp:-160:160 --y focal:-0.6:0.6 \
+  --grid 5 --episodes-per-cell 10 --workers 2 --json $OUT/maps/malis7-pp40.json --out $OUT/maps/malis7-pp40
