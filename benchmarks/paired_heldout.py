@@ -22,15 +22,12 @@ from vsgym.envs.evaluation import evaluate_policy
 from vsgym.envs.policies import ModelPolicy, ZeroAction
 from vsgym.io import write_json
 from vsgym.stats import paired_against
-from vsgym.training.train import TEST_SEED
+from vsgym.training.train import TEST_SEED, run_model
 
 
 def model_zip(path: Path) -> Path:
     """The run folder's best model (else its final one), or the zip itself."""
-    if path.is_dir():
-        best = path / "best_model.zip"
-        return best if best.is_file() else path / "model.zip"
-    return path
+    return run_model(path) if path.is_dir() else path
 
 
 def record(zip_path: Path) -> dict:

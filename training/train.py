@@ -549,6 +549,12 @@ def training_cost(model: str | os.PathLike) -> dict[str, Any]:
     }
 
 
+def run_model(run_dir: str | os.PathLike) -> Path:
+    """A run folder's model to evaluate: ``best_model.zip``, else the final ``model.zip``."""
+    best = Path(run_dir) / "best_model.zip"
+    return best if best.is_file() else Path(run_dir) / "model.zip"
+
+
 def final_evaluation(
     run_dir: Path, env_id: str, env_kwargs: Mapping[str, Any], episodes: int
 ) -> dict[str, Any]:
@@ -565,11 +571,11 @@ def final_evaluation(
     from vsgym.envs.evaluation import evaluate_policy
     from vsgym.envs.policies import ModelPolicy
 
-    name = "best_model.zip" if (run_dir / "best_model.zip").is_file() else "model.zip"
+    model = run_model(run_dir)
     result = evaluate_policy(
-        env_id, ModelPolicy(run_dir / name), episodes, seed=TEST_SEED, env_kwargs=dict(env_kwargs)
+        env_id, ModelPolicy(model), episodes, seed=TEST_SEED, env_kwargs=dict(env_kwargs)
     )
-    summary = {"model": name, **result.summary()}
+    summary = {"model": model.name, **result.summary()}
     write_json(run_dir / "final_evaluation.json", summary)
     return summary
 
