@@ -4,7 +4,9 @@ Runs the base alone (the zero correction) and each model (``best_model.zip`` of 
 folder, or a zip) on the test seeds 20000-20099 of the env the models were trained on,
 with their record's ``env_kwargs`` (every model must have the same ones), and prints per
 model its success rate, the paired McNemar test against the base and the median steps
-of its successes. ``--json`` writes the per-episode outcomes ([success, steps, end
+of its successes. ``--baseline VARIANT`` adds an analytic variant (tuned, e.g.
+``points/current/constant@6``: its own gain) run on the same seeds: every model is also
+paired with it. ``--json`` writes the per-episode outcomes ([success, steps, end
 reason]) beside the summary.
 
     python benchmarks/paired_heldout.py runs/x/ppo/*_1 runs/x/ppo/*_2 --workers 2 --json p.json
@@ -18,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vsgym.envs.evaluation import evaluate_policy
+from vsgym.controllers.variants import parse_variant
+from vsgym.envs.evaluation import evaluate_policy, wilson_interval
 from vsgym.envs.policies import ModelPolicy, ZeroAction
 from vsgym.io import write_json
 from vsgym.stats import paired_against
@@ -47,35 +50,52 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=TEST_SEED)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="VARIANT",
+        help="an analytic variant on the same seeds (FEATURES/INTERACTION/DEPTH[@GAIN]); "
+        "repeatable",
+    )
     args = p.parse_args(argv)
+    baselines = [parse_variant(b) for b in args.baseline]  # a bad name fails before any work
     zips = [model_zip(m) for m in args.models]
     records = [record(z) for z in zips]
     env_id, kwargs = records[0]["env_id"], records[0]["env_kwargs"]
     for z, r in zip(zips, records):
         if (r["env_id"], r["env_kwargs"]) != (env_id, kwargs):
             raise ValueError(f"{z} was trained on {r['env_id']} {r['env_kwargs']}, not {kwargs}")
-    run = dict(seed=args.seed, env_kwargs=kwargs, workers=args.workers)
-    rows = [{"label": "base", "successes": [], "policy": ZeroAction()}]
-    rows += [{"label": str(z), "policy": ModelPolicy(z)} for z in zips]
-    for row in rows:
-        result = evaluate_policy(env_id, row.pop("policy"), args.episodes, **run)
+    run = dict(seed=args.seed, workers=args.workers)
+    refs = [{"label": "base", "policy": ZeroAction(), "env_kwargs": kwargs}]
+    refs += [
+        {"label": b.name, "policy": ZeroAction(), "env_kwargs": {**kwargs, **b.env_kwargs()}}
+        for b in baselines
+    ]
+    models = [{"label": str(z), "policy": ModelPolicy(z), "env_kwargs": kwargs} for z in zips]
+    for row in refs + models:
+        result = evaluate_policy(env_id, row.pop("policy"), args.episodes, **run,
+                                 env_kwargs=row["env_kwargs"])  # fmt: skip
         row["episodes"] = outcomes(result)
         row["successes"] = [e[0] for e in row["episodes"]]
         steps = [e[1] for e in row["episodes"] if e[0]]
         row["success_rate"] = float(np.mean(row["successes"]))
+        row["success_rate_ci95"] = list(wilson_interval(sum(row["successes"]), args.episodes))
         row["median_steps"] = float(np.median(steps)) if steps else None
-    paired_against(rows[1:], rows[0])
+    for ref in refs:  # every model (and every tuned baseline) paired with each reference
+        others = [r for r in refs + models if r is not ref and r not in refs[: refs.index(ref)]]
+        paired_against(others, ref)
+        for r in others:
+            r.setdefault("vs", {})[ref["label"]] = r.pop("vs_reference")
     print(f"{env_id} {kwargs}, seeds {args.seed}-{args.seed + args.episodes - 1}")
-    for row in rows:
-        vs = row.get("vs_reference")
-        pair = (
-            f"; base only {vs['reference_only']}, this only {vs['this_only']}, "
-            f"McNemar p = {vs['mcnemar_p']:.3g}"
-            if vs
-            else ""
-        )
-        print(f"  {row['label']}: {row['success_rate']:.0%}, median steps "
-              f"{row['median_steps']}{pair}")  # fmt: skip
+    for row in refs + models:
+        lo, hi = row["success_rate_ci95"]
+        print(f"  {row['label']}: {row['success_rate']:.0%} [{lo:.0%}, {hi:.0%}], median "
+              f"steps {row['median_steps']}")  # fmt: skip
+        for ref, vs in row.get("vs", {}).items():
+            print(f"      vs {ref}: {ref} only {vs['reference_only']}, this only "
+                  f"{vs['this_only']}, McNemar p = {vs['mcnemar_p']:.3g}")  # fmt: skip
+    rows = refs + models
     if args.json is not None:
         for row in rows:
             del row["successes"]

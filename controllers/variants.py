@@ -12,8 +12,11 @@ A variant is the control law v = -lambda L_hat^+ (s - s*) with
   goal scaled by the target's apparent size in the current image).
 
 Syntax, parsed here only (``parse_variant``, ``select_variants``): ``points/current/
-constant``; a bare feature-set name (``points``) takes the caller's default modes
-(``current``/``estimated`` for policies, the env's base controller); in a selection,
+constant``, with an optional ``@LAMBDA``, the gain of the residual env's base in 1/s
+(``points/current/constant@6``; without it the env's default, 1: a baseline is tuned
+on its gain as a learner on its steps, ``with_gains``); a bare feature-set name
+(``points``) takes the caller's default modes (``current``/``estimated`` for policies,
+the env's base controller); in a selection,
 ``*`` stands for every value of a part (``points/*/constant``) and ``all`` for the
 whole family of a target.
 
@@ -44,7 +47,8 @@ convergence and the env's episodes, not eig(Q) nor Bauer-Fike.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -67,6 +71,7 @@ __all__ = [
     "full_variant",
     "variant_family",
     "select_variants",
+    "with_gains",
     "linearized_closed_loop",
     "describe",
 ]
@@ -86,16 +91,26 @@ class Variant:
         features: a key of ``FEATURE_SETS``.
         interaction: one of ``INTERACTION_MODES``.
         depth: one of ``VARIANT_DEPTHS``.
+        gain: lambda of the residual env's base controller, 1/s (``base_gain``); None:
+            the env's default. eig(Q) does not depend on it (nor ``local_class``): it
+            sets how fast the loop closes, hence time-outs and lost features in episodes.
     """
 
     features: str
     interaction: str = "current"
     depth: str = "estimated"
+    gain: float | None = None
 
     def __post_init__(self) -> None:
         choice("variant features", self.features, tuple(FEATURE_SETS))
         choice("variant interaction", self.interaction, INTERACTION_MODES)
         choice("variant depth", self.depth, VARIANT_DEPTHS)
+        if self.gain is not None:
+            if isinstance(self.gain, bool) or not isinstance(self.gain, (int, float)):
+                raise TypeError(f"variant gain must be a number, got {self.gain!r}")
+            if not np.isfinite(self.gain) or self.gain <= 0:
+                raise ValueError(f"variant gain must be finite and > 0, got {self.gain!r}")
+            object.__setattr__(self, "gain", float(self.gain))
         if self.features == "invariant" and self.depth == "constant":
             raise ValueError(
                 f"variant {self.name!r}: the invariant features see no translation at one "
@@ -104,8 +119,9 @@ class Variant:
 
     @property
     def name(self) -> str:
-        """``FEATURES/INTERACTION/DEPTH``, the name ``parse_variant`` reads back."""
-        return f"{self.features}/{self.interaction}/{self.depth}"
+        """``FEATURES/INTERACTION/DEPTH[@GAIN]``, the name ``parse_variant`` reads back."""
+        law = f"{self.features}/{self.interaction}/{self.depth}"
+        return law if self.gain is None else f"{law}@{self.gain:g}"
 
     def __str__(self) -> str:
         return self.name
@@ -123,12 +139,18 @@ class Variant:
         return goal_depths(self.depth, depth_hat)
 
     def env_kwargs(self) -> dict[str, str]:
-        """The residual env's base controller (``base``, ``base_interaction``, ``base_depth``)."""
-        return {
+        """The residual env's base controller: ``base``, ``base_interaction``, ``base_depth``.
+
+        With a gain, ``base_gain`` too.
+        """
+        kwargs: dict[str, Any] = {
             "base": self.features,
             "base_interaction": self.interaction,
             "base_depth": self.depth,
         }
+        if self.gain is not None:
+            kwargs["base_gain"] = self.gain
+        return kwargs
 
     def controller(
         self,
@@ -145,7 +167,8 @@ class Variant:
             camera_hat: the nominal camera of the feature set.
             uv_star: (N, 2) reference pixels (the true camera's image at the goal).
             depth_hat: (N,) nominal depths at the goal.
-            gain: lambda.
+            gain: lambda of this discrete law (per iteration; the variant's own ``gain``
+                is the env base's, in 1/s).
             target: the point set (the sphere features choose triangles of it).
         """
         feats = make_features(self.features, camera_hat, target)
@@ -172,27 +195,45 @@ def parse_variant(
 ) -> Variant:
     """A ``Variant`` from ``FEATURES/INTERACTION/DEPTH`` or a bare ``FEATURES``.
 
+    Either may end in ``@GAIN`` (``points/current/constant@6``).
+
     Args:
         text: the name (or a ``Variant``, returned as is).
         interaction: the interaction of a bare name.
         depth: the depths of a bare name.
 
     Raises:
-        ValueError: not one or three parts, or a part that is not allowed.
+        ValueError: not one or three parts, a part that is not allowed, or a gain that
+            is not a number > 0.
     """
     if isinstance(text, Variant):
         return text
     if not isinstance(text, str):
         raise TypeError(f"a variant is a string FEATURES/INTERACTION/DEPTH, got {text!r}")
-    parts = text.strip().split("/")
+    law, gain = _split_gain(text)
+    parts = law.split("/")
     if len(parts) == 1:
-        return Variant(parts[0], interaction, depth)
+        return Variant(parts[0], interaction, depth, gain)
     if len(parts) != 3:
         raise ValueError(
             f"a variant is FEATURES/INTERACTION/DEPTH (e.g. points/current/constant) or a "
-            f"bare FEATURES; got {text!r}"
+            f"bare FEATURES, with an optional @GAIN; got {text!r}"
         )
-    return Variant(*parts)
+    return Variant(*parts, gain)
+
+
+def _split_gain(text: str) -> tuple[str, float | None]:
+    """The law part of a name and its ``@GAIN`` (None without one)."""
+    law, at, gain = text.strip().partition("@")
+    if not at:
+        return law, None
+    try:
+        value = float(gain)
+    except ValueError:
+        raise ValueError(f"the gain after @ must be a number > 0, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"the gain after @ must be a number > 0, got {text!r}")
+    return law.strip(), value
 
 
 def full_variant(text: str) -> Variant | None:
@@ -223,9 +264,9 @@ def variant_family(n_points: int) -> tuple[Variant, ...]:
 def select_variants(text: str, n_points: int) -> tuple[Variant, ...]:
     """The variants of a comma list of names, ``*`` patterns or ``all`` (the family).
 
-    ``points/*/constant`` is every interaction with constant depths; a ``*`` in the
-    features runs over the family's features for ``n_points``. Duplicates are dropped,
-    the order is kept.
+    Each may end in ``@GAIN`` (``all@4``: the family at gain 4). ``points/*/constant`` is
+    every interaction with constant depths; a ``*`` in the features runs over the
+    family's features for ``n_points``. Duplicates are dropped, the order is kept.
 
     Raises:
         ValueError: an empty selection, a bad name, or the invariant features on a
@@ -236,10 +277,11 @@ def select_variants(text: str, n_points: int) -> tuple[Variant, ...]:
     for item in (s.strip() for s in str(text).split(",")):
         if not item:
             continue
-        if item == "all":
-            out += family
+        law, gain = _split_gain(item)
+        if law == "all":
+            out += [replace(v, gain=gain) for v in family]
             continue
-        parts = item.split("/")
+        parts = law.split("/")
         if "*" not in parts:
             variant = parse_variant(item)
             if variant.features == "invariant" and n_points < MIN_POINTS_6DOF:
@@ -256,10 +298,28 @@ def select_variants(text: str, n_points: int) -> tuple[Variant, ...]:
             if part != "*":
                 choice("variant part", part, values)
         keys = ("features", "interaction", "depth")
-        out += [v for v in family if all(p in ("*", getattr(v, k)) for p, k in zip(parts, keys))]
+        out += [
+            replace(v, gain=gain)
+            for v in family
+            if all(p in ("*", getattr(v, k)) for p, k in zip(parts, keys))
+        ]
     if not out:
         raise ValueError(f"no variant selected by {text!r}")
     return tuple(dict.fromkeys(out))
+
+
+def with_gains(variants: Sequence[Variant], gains: Sequence[float]) -> tuple[Variant, ...]:
+    """Every variant at every gain (the variants' own gains are replaced), variants first.
+
+    A fair baseline is tuned as a learner is trained: on training conditions with a
+    budget of its own (``select_best_variant`` over the result, e.g. gains 1 .. 12).
+
+    Raises:
+        ValueError: no gain, or a gain that is not finite and > 0.
+    """
+    if not len(gains):
+        raise ValueError("with_gains needs at least one gain")
+    return tuple(dict.fromkeys(replace(v, gain=g) for v in variants for g in gains))
 
 
 def linearized_closed_loop(
@@ -318,5 +378,6 @@ def describe(variant: Variant) -> dict[str, Any]:
         "features": variant.features,
         "interaction": variant.interaction,
         "depth": variant.depth,
+        "gain": variant.gain,
         "local_class": "/".join(variant.local_class),
     }

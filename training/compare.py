@@ -639,6 +639,7 @@ def learned_robustness_map(
     select_episodes: int = 100,
     select_seed: int = 0,
     min_imbalance: float = 0.0,
+    gains: Sequence[float] = (),
 ) -> dict[str, Any]:
     """Success maps of the policies over two error axes, with the analytic regions.
 
@@ -666,6 +667,8 @@ def learned_robustness_map(
             "best-analytic" and the "envelope"; none: neither is computed.
         select_episodes: training episodes per variant for the choice of the best.
         select_seed: the first of their seeds (all below ``EVAL_SEED``).
+        gains: every variant at each of these base gains (1/s, ``with_gains``): the best
+            single one is then tuned on its gain too, on the same training episodes.
         min_imbalance: the depthdist axis' direction: the worst one (0) or the worst
             sign vertex whose depth-weighted sum is at least this fraction (0.25: the
             residual env's "unbalanced" draws; ``robustness_map``).
@@ -681,7 +684,7 @@ def learned_robustness_map(
         variant wins each cell of the envelope and each local class' eig(Q) regions.
     """
     from vsgym.controllers.robustness import ErrorAxis, robustness_map
-    from vsgym.controllers.variants import Variant, parse_variant, select_variants
+    from vsgym.controllers.variants import Variant, parse_variant, select_variants, with_gains
     from vsgym.envs import RESIDUAL_ENV_ID
 
     study_id, id_kwargs = env_id, residual_id_kwargs(env_id)
@@ -707,6 +710,7 @@ def learned_robustness_map(
             kw.get("base", "points"),
             kw.get("base_interaction", "current"),
             kw.get("base_depth", "estimated"),
+            kw.get("base_gain"),
         )
     base = parse_variant(controller)
     # the analytic base runs in the env of the learned policies (camera, target, control)
@@ -734,6 +738,8 @@ def learned_robustness_map(
     if isinstance(variants, str):
         variants = select_variants(variants, target.n_points)
     variants = tuple(dict.fromkeys(parse_variant(v) for v in variants))
+    if len(gains):
+        variants = with_gains(variants, gains)
     if variants:
         select_episodes = positive_int("select_episodes", select_episodes)
     var_specs = [variant_spec(v, {**common, **extra}) for v in variants]

@@ -12,6 +12,7 @@ from vsgym.controllers.variants import (
     parse_variant,
     select_variants,
     variant_family,
+    with_gains,
 )
 from vsgym.targets import get_target
 
@@ -74,6 +75,34 @@ def test_selections_expand_patterns_and_the_family():
         select_variants("points/*/oracle", 4)
     with pytest.raises(TypeError):
         parse_variant(3)
+
+
+def test_a_variant_carries_the_env_base_gain_by_name():
+    v = parse_variant("points/current/constant@6")
+    assert v == Variant("points", "current", "constant", 6.0) and v.name.endswith("@6")
+    assert parse_variant(v.name) == v and parse_variant("points@0.5").gain == 0.5
+    assert v.env_kwargs()["base_gain"] == 6.0
+    assert "base_gain" not in Variant("points").env_kwargs()  # the env's default
+    assert v.local_class == Variant("points", "current", "constant").local_class
+    sel = select_variants("points/*/constant@2, it/current/constant", 4)
+    assert [x.gain for x in sel] == [2.0, 2.0, 2.0, None]
+    assert {x.gain for x in select_variants("all@3", 4)} == {3.0}
+    tuned = with_gains(sel[:2], [1, 4])
+    assert [x.name for x in tuned] == [
+        "points/current/constant@1",
+        "points/current/constant@4",
+        "points/desired/constant@1",
+        "points/desired/constant@4",
+    ]
+    for bad in ("points@0", "points@-1", "points@fast", "points@nan", "points/current/constant@"):
+        with pytest.raises(ValueError, match="gain"):
+            parse_variant(bad)
+    with pytest.raises(ValueError, match="gain"):
+        with_gains(sel, [1.0, float("inf")])
+    with pytest.raises(ValueError, match="at least one gain"):
+        with_gains(sel, [])
+    with pytest.raises(TypeError, match="gain must be a number"):
+        Variant("points", gain="2")
 
 
 def test_goal_depths():

@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="an analytic controller (points, sdelta, it, invariant, ...; or a variant "
         "FEATURES/INTERACTION/DEPTH such as points/current/constant, which sets --interaction "
-        "and --depth) or, on "
+        "and --depth, and with @GAIN (points/current/constant@6) --gain) or, on "
         "vsgym/ZoomControl-v0, a zoom policy: fixed-zoom (with --env-kwargs "
         "initial_focal=F), zoom-to (--policy-kwargs focal=F), heuristic-zoom, margin-zoom "
         "or zoom-agent; on vsgym/ResidualServo-v0, zero (the base controller alone); on "
@@ -144,10 +144,11 @@ def run(args: argparse.Namespace) -> int:
     variant = full_variant(controller)
     if variant is not None:
         controller, interaction, depth = variant.features, variant.interaction, variant.depth
+    gain = args.gain if variant is None or variant.gain is None else variant.gain
     policy = make_policy(
         controller,
         args.env,
-        gain=args.gain,
+        gain=gain,
         model=args.model,
         interaction=interaction,
         depth=depth,

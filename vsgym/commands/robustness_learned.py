@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -69,6 +70,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "of the env's target)",
     )
     best.add_argument(
+        "--gains",
+        default=None,
+        help="comma list of base gains (1/s), e.g. 1,2,4,8: every variant at each, so the "
+        "best single one is tuned on its gain as well (a variant's own @GAIN is replaced)",
+    )
+    best.add_argument(
         "--select-episodes", type=int, default=100, help="training episodes per variant"
     )
     best.add_argument("--select-seed", type=int, default=0, help="first training seed")
@@ -128,6 +135,9 @@ def _cmd(args: argparse.Namespace) -> int:
     if not 0.0 <= args.depth_imbalance <= 1.0:
         raise ValueError(f"--depth-imbalance must be in [0, 1], got {args.depth_imbalance}")
     x, y = parse_axis(args.x), parse_axis(args.y)
+    gains = _gains(args.gains)
+    if gains and not args.variants:
+        raise ValueError("--gains tunes the --variants: give --variants too")
     models = {"residual": args.residual_model, "rl": args.rl_model}
     specs = []
     for k in kinds:
@@ -159,6 +169,7 @@ def _cmd(args: argparse.Namespace) -> int:
         variants=args.variants or (),
         select_episodes=args.select_episodes,
         select_seed=args.select_seed,
+        gains=gains,
         min_imbalance=args.depth_imbalance,
         runner=lambda fn, tasks: run_tasks(
             fn, tasks, desc="robustness-learned cells", **backend_options(args)
@@ -242,3 +253,16 @@ def _model_list(flag: str, value: str | None) -> list[str | None]:
     if not paths:
         raise ValueError(f"{flag} takes a zip or a comma list of zips, got {value!r}")
     return paths
+
+
+def _gains(text: str | None) -> tuple[float, ...]:
+    """The gains of ``--gains`` (empty without it)."""
+    if text is None:
+        return ()
+    try:
+        gains = tuple(float(g) for g in text.split(",") if g.strip())
+    except ValueError:
+        raise ValueError(f"--gains takes a comma list of numbers > 0, got {text!r}") from None
+    if not gains or not all(math.isfinite(g) and g > 0 for g in gains):
+        raise ValueError(f"--gains takes a comma list of numbers > 0, got {text!r}")
+    return gains
