@@ -195,3 +195,51 @@ $V/vsgym study robustness-learned $M7 --policies analytic,residual \
   --variants points/current/constant,points/mean/constant,it/desired/constant \
   --select-episodes 50 --depth-imbalance 0.25 --env-kwargs $MP --x pp:-160:160 --y focal:-0.6:0.6 \
   --grid 5 --episodes-per-cell 10 --workers 2 --json $OUT/maps/malis7-pp40.json --out $OUT/maps/malis7-pp40
+
+# 22 Dec 2026, later: the family tuned on its base gain (training seeds 0-49) on the +-40 px
+# and +-120 px boxes. This loop covers the main settings; the 89 that ran (gains 1-96, the
+# point laws with per-point depths too) are listed in docs/residual-tuned-runs.json "tuning"
+for P in 40 120; do for t in Tahri6 Malis7; do
+  for v in points/current/constant points/mean/constant sdelta/current/constant it/desired/constant; do
+    IFS=/ read -r f i d <<< "$v"
+    for g in 3 6 12 24; do
+      $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 50 --seed 0 \
+        --env-kwargs base=$f base_interaction=$i base_depth=$d pp_error=$P base_gain=$g \
+        --json $OUT/select/$t-pp$P-$f-$i-$d-g$g.json
+    done
+  done
+done; done
+# the earlier residuals paired with the tuned bases on the test seeds, and the tuned bases' maps
+$V/python benchmarks/paired_heldout.py $OUT/malis7-points-constant-pp40-gain50/ppo/* \
+  --baseline points/current/constant@8 --baseline points/current/constant@24 --json $OUT/paired-malis7-pp40-tuned.json
+$V/python benchmarks/paired_heldout.py $OUT/tahri6-it-constant-gain50/ppo/* --baseline it/current/constant@2 \
+  --json $OUT/paired-tahri6-inbox-tuned.json
+$V/vsgym study robustness-learned $M7 --policies analytic --controller points/current/constant@8 --depth-imbalance 0.25 \
+  --env-kwargs base=points base_interaction=current base_depth=constant pp_error=40 $G --x pp:-160:160 --y focal:-0.6:0.6 \
+  --grid 5 --episodes-per-cell 10 --json $OUT/maps/malis7-pp40-tuned8.json
+$V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@2 --depth-imbalance 0.25 \
+  --env-kwargs base=it base_interaction=current base_depth=constant $G --x focal:-0.6:0.6 --y depthdist:-0.4:0.4 \
+  --grid 5 --episodes-per-cell 10 --json $OUT/maps/tahri6-inbox-tuned2.json
+$V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@4 --depth-imbalance 0.25 \
+  --env-kwargs base=it base_interaction=current base_depth=constant error_scale=1.5 $G --x focal:-0.9:0.9 \
+  --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --json $OUT/maps/tahri6-x1.5-tuned4.json
+# residual PPO on the tuned best base of the +-120 px box, 3 seeds each, three jobs at a time
+for tb in "Malis7 points 24" "Tahri6 sdelta 6"; do
+  read -r t b g <<< "$tb"
+  TP="base=$b base_interaction=current base_depth=constant base_gain=$g pp_error=120 $G"
+  for seed in 0 1 2; do echo "--env vsgym/ResidualServo$t-v0 --env-kwargs $TP --seed $seed --log-folder $OUT/$t-$b-g$g-pp120"; done \
+    | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
+  $V/python benchmarks/paired_heldout.py $OUT/$t-$b-g$g-pp120/ppo/* --json $OUT/paired-$t-pp120-tuned.json
+done
+$V/vsgym study robustness-learned $M7 --policies analytic,residual --residual-model "$(models Malis7-points-g24-pp120)" \
+  --controller points/current/constant@24 \
+  --variants points/current/constant,points/mean/constant,sdelta/current/constant,it/desired/constant --gains 6,12,24 \
+  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
+  --env-kwargs base=points base_interaction=current base_depth=constant base_gain=24 pp_error=120 $G \
+  --workers 2 --json $OUT/maps/malis7-pp120-tuned.json --out $OUT/maps/malis7-pp120-tuned
+$V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models Tahri6-sdelta-g6-pp120)" \
+  --controller sdelta/current/constant@6 \
+  --variants sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant --gains 3,6,12 \
+  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
+  --env-kwargs base=sdelta base_interaction=current base_depth=constant base_gain=6 pp_error=120 $G \
+  --workers 2 --json $OUT/maps/tahri6-pp120-tuned.json --out $OUT/maps/tahri6-pp120-tuned
