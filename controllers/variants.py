@@ -138,7 +138,7 @@ class Variant:
         """The depths L_hat uses at the goal (..., N), from the nominal depths (..., N)."""
         return goal_depths(self.depth, depth_hat)
 
-    def env_kwargs(self) -> dict[str, str]:
+    def env_kwargs(self) -> dict[str, Any]:
         """The residual env's base controller: ``base``, ``base_interaction``, ``base_depth``.
 
         With a gain, ``base_gain`` too.
@@ -372,12 +372,14 @@ def linearized_closed_loop(
 
 
 def describe(variant: Variant) -> dict[str, Any]:
-    """A JSON-ready record of a variant: its name, parts and local class."""
-    return {
+    """A JSON-ready record of a variant: its name, parts (a gain if it has one), local class."""
+    record: dict[str, Any] = {
         "name": variant.name,
         "features": variant.features,
         "interaction": variant.interaction,
         "depth": variant.depth,
-        "gain": variant.gain,
         "local_class": "/".join(variant.local_class),
     }
+    if variant.gain is not None:
+        record["gain"] = variant.gain
+    return record

@@ -7,6 +7,7 @@ from vsgym.cameras import PinholeCamera
 from vsgym.controllers import robustness as rb
 from vsgym.controllers.variants import (
     Variant,
+    describe,
     goal_depths,
     linearized_closed_loop,
     parse_variant,
@@ -84,6 +85,7 @@ def test_a_variant_carries_the_env_base_gain_by_name():
     assert v.env_kwargs()["base_gain"] == 6.0
     assert "base_gain" not in Variant("points").env_kwargs()  # the env's default
     assert v.local_class == Variant("points", "current", "constant").local_class
+    assert describe(v)["gain"] == 6.0 and "gain" not in describe(Variant("points"))
     sel = select_variants("points/*/constant@2, it/current/constant", 4)
     assert [x.gain for x in sel] == [2.0, 2.0, 2.0, None]
     assert {x.gain for x in select_variants("all@3", 4)} == {3.0}
