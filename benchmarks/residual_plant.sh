@@ -243,3 +243,12 @@ $V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-mo
   --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
   --env-kwargs base=sdelta base_interaction=current base_depth=constant base_gain=6 pp_error=120 $G \
   --workers 2 --json $OUT/maps/tahri6-pp120-tuned.json --out $OUT/maps/tahri6-pp120-tuned
+# and on the tuned point law of the +-40 px box (points/current/constant@8), 3 seeds
+TP="base=points base_interaction=current base_depth=constant base_gain=8 pp_error=40 $G"
+for seed in 0 1 2; do echo "$M7 --env-kwargs $TP --seed $seed --log-folder $OUT/malis7-points-g8-pp40"; done \
+  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
+$V/python benchmarks/paired_heldout.py $OUT/malis7-points-g8-pp40/ppo/* --json $OUT/paired-malis7-pp40-g8.json
+$V/vsgym study robustness-learned $M7 --policies analytic,residual --residual-model "$(models malis7-points-g8-pp40)" \
+  --controller points/current/constant@8 --variants points/current/constant,points/mean/constant --gains 4,8,12 \
+  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
+  --env-kwargs $TP --workers 2 --json $OUT/maps/malis7-pp40-g8-residual.json --out $OUT/maps/malis7-pp40-g8-residual
