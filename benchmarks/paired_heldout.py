@@ -82,8 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         row["success_rate"] = float(np.mean(row["successes"]))
         row["success_rate_ci95"] = list(wilson_interval(sum(row["successes"]), args.episodes))
         row["median_steps"] = float(np.median(steps)) if steps else None
-    for ref in refs:  # every model (and every tuned baseline) paired with each reference
-        others = [r for r in refs + models if r is not ref and r not in refs[: refs.index(ref)]]
+    for i, ref in enumerate(refs):  # every model, and each later baseline, against each
+        others = refs[i + 1 :] + models
         paired_against(others, ref)
         for r in others:
             r.setdefault("vs", {})[ref["label"]] = r.pop("vs_reference")
