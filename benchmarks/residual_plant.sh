@@ -223,32 +223,21 @@ $V/vsgym study robustness-learned $T6 --policies analytic --controller it/curren
 $V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@4 --depth-imbalance 0.25 \
   --env-kwargs base=it base_interaction=current base_depth=constant error_scale=1.5 $G --x focal:-0.9:0.9 \
   --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --json $OUT/maps/tahri6-x1.5-tuned4.json
-# residual PPO on the tuned best base of the +-120 px box, 3 seeds each, three jobs at a time
-for tb in "Malis7 points 24" "Tahri6 sdelta 6"; do
-  read -r t b g <<< "$tb"
-  TP="base=$b base_interaction=current base_depth=constant base_gain=$g pp_error=120 $G"
-  for seed in 0 1 2; do echo "--env vsgym/ResidualServo$t-v0 --env-kwargs $TP --seed $seed --log-folder $OUT/$t-$b-g$g-pp120"; done \
+# residual PPO on a tuned base (TARGET FEATURES GAIN PP), 3 seeds, three jobs at a time; the
+# paired test outcomes; the +-160 px map with the variants (VARIANTS) tuned on GAINS
+tuned_residual() {
+  local t=$1 b=$2 g=$3 pp=$4 variants=$5 gains=$6
+  local tp="base=$b base_interaction=current base_depth=constant base_gain=$g pp_error=$pp $G"
+  local run=$t-$b-g$g-pp$pp env="--env vsgym/ResidualServo$t-v0"
+  for seed in 0 1 2; do echo "$env --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
     | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
-  $V/python benchmarks/paired_heldout.py $OUT/$t-$b-g$g-pp120/ppo/* --json $OUT/paired-$t-pp120-tuned.json
-done
-$V/vsgym study robustness-learned $M7 --policies analytic,residual --residual-model "$(models Malis7-points-g24-pp120)" \
-  --controller points/current/constant@24 \
-  --variants points/current/constant,points/mean/constant,sdelta/current/constant,it/desired/constant --gains 6,12,24 \
-  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
-  --env-kwargs base=points base_interaction=current base_depth=constant base_gain=24 pp_error=120 $G \
-  --workers 2 --json $OUT/maps/malis7-pp120-tuned.json --out $OUT/maps/malis7-pp120-tuned
-$V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models Tahri6-sdelta-g6-pp120)" \
-  --controller sdelta/current/constant@6 \
-  --variants sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant --gains 3,6,12 \
-  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
-  --env-kwargs base=sdelta base_interaction=current base_depth=constant base_gain=6 pp_error=120 $G \
-  --workers 2 --json $OUT/maps/tahri6-pp120-tuned.json --out $OUT/maps/tahri6-pp120-tuned
-# and on the tuned point law of the +-40 px box (points/current/constant@8), 3 seeds
-TP="base=points base_interaction=current base_depth=constant base_gain=8 pp_error=40 $G"
-for seed in 0 1 2; do echo "$M7 --env-kwargs $TP --seed $seed --log-folder $OUT/malis7-points-g8-pp40"; done \
-  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON || true"
-$V/python benchmarks/paired_heldout.py $OUT/malis7-points-g8-pp40/ppo/* --json $OUT/paired-malis7-pp40-g8.json
-$V/vsgym study robustness-learned $M7 --policies analytic,residual --residual-model "$(models malis7-points-g8-pp40)" \
-  --controller points/current/constant@8 --variants points/current/constant,points/mean/constant --gains 4,8,12 \
-  --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
-  --env-kwargs $TP --workers 2 --json $OUT/maps/malis7-pp40-g8-residual.json --out $OUT/maps/malis7-pp40-g8-residual
+  $V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
+  $V/vsgym study robustness-learned $env --policies analytic,residual --residual-model "$(models $run)" \
+    --controller $b/current/constant@$g --variants $variants --gains $gains \
+    --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
+    --env-kwargs $tp --workers 2 --json $OUT/maps/$run.json --out $OUT/maps/$run
+}
+# the tuned best bases of the +-120 px box, then the tuned point law of the +-40 px box
+tuned_residual Malis7 points 24 120 points/current/constant,points/mean/constant,sdelta/current/constant,it/desired/constant 6,12,24
+tuned_residual Tahri6 sdelta 6 120 sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant 3,6,12
+tuned_residual Malis7 points 8 40 points/current/constant,points/mean/constant 4,8,12

@@ -228,12 +228,9 @@ def _split_gain(text: str) -> tuple[str, float | None]:
     if not at:
         return law, None
     try:
-        value = float(gain)
+        return law.strip(), float(gain)  # its range: Variant checks it
     except ValueError:
         raise ValueError(f"the gain after @ must be a number > 0, got {text!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"the gain after @ must be a number > 0, got {text!r}")
-    return law.strip(), value
 
 
 def full_variant(text: str) -> Variant | None:
