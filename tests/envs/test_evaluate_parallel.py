@@ -72,19 +72,31 @@ def _loops(k):
     return time.perf_counter() - t0
 
 
+def _available():
+    """How much faster two processes run at once than one after the other, now."""
+    return 2 * _loops(1) / _loops(2)
+
+
 @pytest.mark.slow
 def test_two_workers_evaluate_at_least_1_6_times_faster():
-    # the claim holds for an idle 2-core machine: measure what this one gives two
-    # processes now (a pure loop alone, then two at once) and skip when it is busy
+    # the claim holds for an idle 2-core machine. This one is shared: take the
+    # least-disturbed time of each setting over up to three alternating tries, and
+    # before failing, probe again, so that load arriving mid-test skips, not fails
     if (os.cpu_count() or 1) < 2:
         pytest.skip("needs 2 CPUs")
-    available = 2 * _loops(1) / _loops(2)
+    available = _available()
     if available < 1.8:
         pytest.skip(f"the machine is busy: two processes run x{available:.2f} faster, not x2")
     kwargs = {"feature_source": "detected"}
-    timings = []
-    for workers in (1, 2):
-        t0 = time.perf_counter()
-        evaluate_policy(ENV, AnalyticPolicy("sdelta"), 24, env_kwargs=kwargs, workers=workers)
-        timings.append(time.perf_counter() - t0)
-    assert timings[0] / timings[1] >= 1.6, timings
+    best = {1: float("inf"), 2: float("inf")}
+    for _ in range(3):
+        for workers in (1, 2):
+            t0 = time.perf_counter()
+            evaluate_policy(ENV, AnalyticPolicy("sdelta"), 24, env_kwargs=kwargs, workers=workers)
+            best[workers] = min(best[workers], time.perf_counter() - t0)
+        if best[1] / best[2] >= 1.6:
+            return
+    available = _available()
+    if available < 1.8:
+        pytest.skip(f"the machine got busy: two processes now run x{available:.2f} faster")
+    assert best[1] / best[2] >= 1.6, best
