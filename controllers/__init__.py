@@ -9,7 +9,14 @@ from collections.abc import Callable
 
 from vsgym._checks import choice
 from vsgym.cameras import Camera
-from vsgym.controllers.ibvs import DEPTH_MODES, IBVS, INTERACTION_MODES, AdaptiveGain, FeatureSet
+from vsgym.controllers.ibvs import (
+    DEPTH_MODES,
+    IBVS,
+    INTERACTION_MODES,
+    AdaptiveGain,
+    FeatureSet,
+    as_gain,
+)
 from vsgym.controllers.invariant import (
     InvariantFeatures,
     invariant_interaction,
@@ -26,6 +33,7 @@ from vsgym.targets import Target
 
 __all__ = [
     "AdaptiveGain",
+    "as_gain",
     "DEPTH_MODES",
     "FEATURE_SETS",
     "FeatureSet",

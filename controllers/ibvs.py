@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from vsgym.cameras import Camera, PinholeCamera
 __all__ = [
     "FeatureSet",
     "AdaptiveGain",
+    "as_gain",
     "IBVS",
     "INTERACTION_MODES",
     "DEPTH_MODES",
@@ -91,6 +92,10 @@ class AdaptiveGain:
         if l0 < linf:
             raise ValueError(f"gain_zero must be >= gain_inf, got {l0} < {linf}")
 
+    def __str__(self) -> str:
+        """``L0:LINF:SLOPE``, the text ``as_gain`` reads back."""
+        return f"{self.gain_zero:g}:{self.gain_inf:g}:{self.slope_zero:g}"
+
     def __call__(self, error: FloatArray) -> FloatArray:
         """Gain per run for errors (..., k)."""
         x = np.max(np.abs(error), axis=-1)
@@ -98,6 +103,30 @@ class AdaptiveGain:
         if a == 0:
             return np.full(x.shape, self.gain_inf)
         return a * np.exp(-self.slope_zero * x / a) + self.gain_inf
+
+
+def as_gain(value: Any, name: str = "gain") -> float | AdaptiveGain:
+    """A lambda > 0 or an ``AdaptiveGain``; text is a number or ``L0:LINF[:SLOPE]``.
+
+    The text form is for names and command lines (``points/current/constant@24:3``):
+    ViSP's argument order, the slope at 0 defaulting to ``AdaptiveGain``'s.
+    """
+    if isinstance(value, AdaptiveGain):
+        return value
+    if isinstance(value, str):
+        try:
+            numbers = [float(x) for x in value.split(":")]
+        except ValueError:
+            numbers = []
+        if not 1 <= len(numbers) <= 3:
+            raise ValueError(
+                f"{name} must be a number > 0 or L0:LINF[:SLOPE] (ViSP's adaptive gain: at "
+                f"0, at infinity, the slope at 0), got {value!r}"
+            )
+        if len(numbers) > 1:
+            return AdaptiveGain(*numbers)
+        value = numbers[0]
+    return finite_scalar(name, value, positive=True)
 
 
 def _apparent_size(camera: Camera, uv: Pixels) -> FloatArray:

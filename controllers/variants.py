@@ -13,8 +13,9 @@ A variant is the control law v = -lambda L_hat^+ (s - s*) with
 
 Syntax, parsed here only (``parse_variant``, ``select_variants``): ``points/current/
 constant``, with an optional ``@LAMBDA``, the gain of the residual env's base in 1/s
-(``points/current/constant@6``; without it the env's default, 1: a baseline is tuned
-on its gain as a learner on its steps, ``with_gains``); a bare feature-set name
+(``points/current/constant@6``, or ViSP's adaptive gain ``@L0:LINF[:SLOPE]``; without it
+the env's default, 1: a baseline is tuned on its gain as a learner on its steps,
+``with_gains``); a bare feature-set name
 (``points``) takes the caller's default modes (``current``/``estimated`` for policies,
 the env's base controller); in a selection,
 ``*`` stands for every value of a part (``points/*/constant``) and ``all`` for the
@@ -57,7 +58,7 @@ from vsgym._checks import choice, float_array
 from vsgym._types import FloatArray, Pose
 from vsgym.cameras import Camera
 from vsgym.controllers import FEATURE_SETS, make_features
-from vsgym.controllers.ibvs import IBVS, INTERACTION_MODES
+from vsgym.controllers.ibvs import IBVS, INTERACTION_MODES, AdaptiveGain, as_gain
 from vsgym.controllers.invariant import MIN_POINTS_6DOF
 from vsgym.geometry import invert, pose_from_rotvec, transform_points
 from vsgym.targets import Target
@@ -91,23 +92,26 @@ class Variant:
         features: a key of ``FEATURE_SETS``.
         interaction: one of ``INTERACTION_MODES``.
         depth: one of ``VARIANT_DEPTHS``.
-        gain: lambda of the residual env's base controller, 1/s (``base_gain``); None:
-            the env's default. eig(Q) does not depend on it (nor ``local_class``): it
+        gain: lambda of the residual env's base controller, 1/s (``base_gain``), or an
+            ``AdaptiveGain`` (ViSP's: high near the goal, low far from it); None: the
+            env's default. eig(Q) does not depend on it (nor ``local_class``): it
             sets how fast the loop closes, hence time-outs and lost features in episodes.
     """
 
     features: str
     interaction: str = "current"
     depth: str = "estimated"
-    gain: float | None = None
+    gain: float | AdaptiveGain | None = None
 
     def __post_init__(self) -> None:
         choice("variant features", self.features, tuple(FEATURE_SETS))
         choice("variant interaction", self.interaction, INTERACTION_MODES)
         choice("variant depth", self.depth, VARIANT_DEPTHS)
-        if self.gain is not None:
+        if self.gain is not None and not isinstance(self.gain, AdaptiveGain):
             if isinstance(self.gain, bool) or not isinstance(self.gain, (int, float)):
-                raise TypeError(f"variant gain must be a number, got {self.gain!r}")
+                raise TypeError(
+                    f"variant gain must be a number or an AdaptiveGain, got {self.gain!r}"
+                )
             if not np.isfinite(self.gain) or self.gain <= 0:
                 raise ValueError(f"variant gain must be finite and > 0, got {self.gain!r}")
             object.__setattr__(self, "gain", float(self.gain))
@@ -121,7 +125,9 @@ class Variant:
     def name(self) -> str:
         """``FEATURES/INTERACTION/DEPTH[@GAIN]``, the name ``parse_variant`` reads back."""
         law = f"{self.features}/{self.interaction}/{self.depth}"
-        return law if self.gain is None else f"{law}@{self.gain:g}"
+        if self.gain is None:
+            return law
+        return f"{law}@{self.gain if isinstance(self.gain, AdaptiveGain) else f'{self.gain:g}'}"
 
     def __str__(self) -> str:
         return self.name
@@ -141,7 +147,7 @@ class Variant:
     def env_kwargs(self) -> dict[str, Any]:
         """The residual env's base controller: ``base``, ``base_interaction``, ``base_depth``.
 
-        With a gain, ``base_gain`` too.
+        With a gain, ``base_gain`` too (an adaptive one as its text, for JSON records).
         """
         kwargs: dict[str, Any] = {
             "base": self.features,
@@ -149,7 +155,7 @@ class Variant:
             "base_depth": self.depth,
         }
         if self.gain is not None:
-            kwargs["base_gain"] = self.gain
+            kwargs["base_gain"] = _gain_json(self.gain)
         return kwargs
 
     def controller(
@@ -222,15 +228,20 @@ def parse_variant(
     return Variant(*parts, gain)
 
 
-def _split_gain(text: str) -> tuple[str, float | None]:
+def _gain_json(gain: float | AdaptiveGain) -> float | str:
+    """A gain for JSON and env kwargs: the number, or an adaptive gain's text."""
+    return str(gain) if isinstance(gain, AdaptiveGain) else gain
+
+
+def _split_gain(text: str) -> tuple[str, float | AdaptiveGain | None]:
     """The law part of a name and its ``@GAIN`` (None without one)."""
     law, at, gain = text.strip().partition("@")
     if not at:
         return law, None
     try:
-        return law.strip(), float(gain)  # its range: Variant checks it
-    except ValueError:
-        raise ValueError(f"the gain after @ must be a number > 0, got {text!r}") from None
+        return law.strip(), as_gain(gain.strip())
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"in {text!r}, the gain after @: {exc}") from None
 
 
 def full_variant(text: str) -> Variant | None:
@@ -305,7 +316,9 @@ def select_variants(text: str, n_points: int) -> tuple[Variant, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def with_gains(variants: Sequence[Variant], gains: Sequence[float]) -> tuple[Variant, ...]:
+def with_gains(
+    variants: Sequence[Variant], gains: Sequence[float | AdaptiveGain]
+) -> tuple[Variant, ...]:
     """Every variant at every gain (the variants' own gains are replaced), variants first.
 
     A fair baseline is tuned as a learner is trained: on training conditions with a
@@ -313,6 +326,7 @@ def with_gains(variants: Sequence[Variant], gains: Sequence[float]) -> tuple[Var
 
     Raises:
         ValueError: no gain, or a gain that is not finite and > 0.
+        TypeError: a gain that is neither a number nor an ``AdaptiveGain``.
     """
     if not len(gains):
         raise ValueError("with_gains needs at least one gain")
@@ -378,5 +392,5 @@ def describe(variant: Variant) -> dict[str, Any]:
         "local_class": "/".join(variant.local_class),
     }
     if variant.gain is not None:
-        record["gain"] = variant.gain
+        record["gain"] = _gain_json(variant.gain)
     return record

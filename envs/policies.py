@@ -18,7 +18,14 @@ import numpy as np
 
 from vsgym._checks import choice, finite_scalar, positive_int
 from vsgym.cameras import ZoomLens
-from vsgym.controllers import FEATURE_SETS, IBVS, INTERACTION_MODES, make_features
+from vsgym.controllers import (
+    FEATURE_SETS,
+    IBVS,
+    INTERACTION_MODES,
+    AdaptiveGain,
+    as_gain,
+    make_features,
+)
 from vsgym.envs.layout import pixels_from_scaled
 from vsgym.envs.task import EpisodeModel
 from vsgym.envs.zoom_control import (
@@ -59,7 +66,8 @@ class AnalyticPolicy:
 
     Args:
         controller: a name of ``CONTROLLERS`` ("points", "sdelta", "it", ...).
-        gain: lambda, 1/s (the twist is -lambda L^+ e in m/s and rad/s).
+        gain: lambda, 1/s (the twist is -lambda L^+ e in m/s and rad/s), or ViSP's adaptive
+            gain (an ``AdaptiveGain``, or its text ``"L0:LINF[:SLOPE]"``).
         saturation: how a twist beyond the unit action is brought back: "clip" (each
             component clipped to [-1, 1], which turns the direction) or "scale" (the whole
             twist scaled down by its largest ratio, keeping the direction: ViSP's
@@ -83,7 +91,7 @@ class AnalyticPolicy:
         self,
         controller: str,
         *,
-        gain: float = 1.0,
+        gain: float | str | AdaptiveGain = 1.0,
         interaction: str = "current",
         depth: str = "estimated",
         saturation: str = "clip",
@@ -93,7 +101,7 @@ class AnalyticPolicy:
                 f"controller must be one of {', '.join(FEATURE_SETS)}; got {controller!r}"
             )
         self.name = controller
-        self.gain = finite_scalar("gain", gain, positive=True)
+        self.gain = as_gain(gain)
         self.interaction = choice("interaction", interaction, INTERACTION_MODES)
         # "true" would read the true depths: an oracle, not a policy
         self.depth = choice("depth", depth, POLICY_DEPTH_MODES)
@@ -601,7 +609,7 @@ def make_policy(
     name: str,
     env_id: str,
     *,
-    gain: float = 1.0,
+    gain: float | AdaptiveGain = 1.0,
     model: str | Path | None = None,
     interaction: str = "current",
     depth: str = "estimated",
@@ -613,7 +621,7 @@ def make_policy(
         name: a name of ``CONTROLLERS`` or ``ZOOM_POLICIES``, "model" (the SB3 zip
             ``model`` on any env) or "zero" (the residual env's base controller alone).
         env_id: the env it drives.
-        gain: the analytic controller's lambda, 1/s.
+        gain: the analytic controller's lambda, 1/s, or an ``AdaptiveGain``.
         interaction: its L_hat ("current", "desired", "mean").
         depth: its depths (``POLICY_DEPTH_MODES``).
         model: the zip of "model", "zoom-agent" or "residual-zoom".

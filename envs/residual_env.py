@@ -116,7 +116,8 @@ class ResidualServoEnv(ResidualAction, EzPickle):
             bound that makes quitting never pay (10 by default).
         error_gain: amplification of the feature error in the observation (0: left
             out of the observation).
-        base_gain: lambda of the base controller, 1/s.
+        base_gain: lambda of the base controller, 1/s, or ViSP's adaptive gain as
+            ``"L0:LINF[:SLOPE]"`` (``AnalyticPolicy``'s ``gain``).
         base_interaction, base_depth: the base controller's L_hat and depths
             (``AnalyticPolicy``'s ``interaction`` and ``depth``; default "current" and
             "estimated").
@@ -141,7 +142,7 @@ class ResidualServoEnv(ResidualAction, EzPickle):
         residual_scale: float = 0.5,
         failure_penalty: float = 10.0,
         error_gain: float = 0.0,
-        base_gain: float = 1.0,
+        base_gain: float | str = 1.0,
         base_interaction: str = "current",
         base_depth: str = "estimated",
         camera: str = "pinhole",

@@ -194,17 +194,27 @@ def test_gains_tune_the_variants_and_reach_the_env(tmp_path, capsys):
     argv = TINY[:]
     argv[argv.index("max_episode_steps=60")] = "max_episode_steps=150"
     argv += ["--policies", "analytic", "--controller", "points/current/constant@3"]
-    argv += ["--variants", "points/current/constant", "--gains", "1,3"]
+    # 3:3, ViSP's adaptive gain with the same gain at 0 and at infinity, is the gain 3
+    argv += ["--variants", "points/current/constant", "--gains", "1,3,3:3"]
     argv += ["--select-episodes", "4", "--json", str(js)]
     assert main(argv) == 0
     data = json.loads(js.read_text())
     v = data["variants"]
-    assert v["names"] == ["points/current/constant@1", "points/current/constant@3"]
+    assert v["names"] == [
+        "points/current/constant@1",
+        "points/current/constant@3",
+        "points/current/constant@3:3:30",
+    ]
+    assert (
+        v["success"]["points/current/constant@3:3:30"] == v["success"]["points/current/constant@3"]
+    )
     assert data["policies"][0]["env_kwargs"]["base_gain"] == 3.0
     # the analytic policy is the @3 variant: the same episodes, run once
     assert data["success"]["analytic"] == v["success"]["points/current/constant@3"]
     ranking = {r["variant"]: r for r in v["selection"]["ranking"]}
     slow, fast = ranking["points/current/constant@1"], ranking["points/current/constant@3"]
+    adaptive = ranking["points/current/constant@3:3:30"]
+    assert adaptive["median_success_steps"] == fast["median_success_steps"]
     assert fast["success_rate"] > 0 and slow["success_rate"] > 0
     assert fast["median_success_steps"] < slow["median_success_steps"] / 2  # 3x the gain
     with pytest.raises(SystemExit) as exc:
@@ -212,6 +222,9 @@ def test_gains_tune_the_variants_and_reach_the_env(tmp_path, capsys):
     assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
         main(TINY + ["--variants", "points", "--gains", "1,-3"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        main(TINY + ["--variants", "points", "--gains", "1,3:24"])  # L0 < LINF
     assert exc.value.code == 2
 
 

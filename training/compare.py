@@ -683,6 +683,7 @@ def learned_robustness_map(
         "envelope", and ``variants`` every variant's map, the training ranking, which
         variant wins each cell of the envelope and each local class' eig(Q) regions.
     """
+    from vsgym.controllers import as_gain
     from vsgym.controllers.robustness import ErrorAxis, robustness_map
     from vsgym.controllers.variants import Variant, parse_variant, select_variants, with_gains
     from vsgym.envs import RESIDUAL_ENV_ID
@@ -710,7 +711,7 @@ def learned_robustness_map(
             kw.get("base", "points"),
             kw.get("base_interaction", "current"),
             kw.get("base_depth", "estimated"),
-            kw.get("base_gain"),
+            as_gain(kw["base_gain"]) if "base_gain" in kw else None,  # text if adaptive
         )
     base = parse_variant(controller)
     # the analytic base runs in the env of the learned policies (camera, target, control)

@@ -25,14 +25,19 @@ def test_residual_env_takes_every_feature_set_of_the_family_as_base():
 def test_evaluate_takes_a_variant_name(tmp_path, capsys):
     common = ["evaluate", "--env", "vsgym/PinholeServo-v0", "--episodes", "2", "--seed", "7"]
     common += ["--env-kwargs", "max_episode_steps=40"]
-    a, b = tmp_path / "a.json", tmp_path / "b.json"
-    assert main([*common, "--controller", "points/mean/constant", "--json", str(a)]) == 0
+    a, b, c = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"
+    assert main([*common, "--controller", "points/mean/constant@3", "--json", str(a)]) == 0
     argv = ["--controller", "points", "--interaction", "mean", "--depth", "constant"]
-    assert main([*common, *argv, "--json", str(b)]) == 0
-    assert "points/mean/constant on vsgym/PinholeServo-v0" in capsys.readouterr().out
+    assert main([*common, *argv, "--gain", "3", "--json", str(b)]) == 0
+    # ViSP's adaptive gain with 3 at 0 and at infinity: the same episodes, its own record
+    assert main([*common, "--controller", "points/mean/constant@3:3", "--json", str(c)]) == 0
+    assert "points/mean/constant@3 on vsgym/PinholeServo-v0" in capsys.readouterr().out
     drop = ("seconds", "wall_time_s", "controller")
-    ja, jb = ({k: v for k, v in json.loads(p.read_text()).items() if k not in drop} for p in (a, b))
-    assert ja == jb
+    ja, jb, jc = (
+        {k: v for k, v in json.loads(p.read_text()).items() if k not in drop} for p in (a, b, c)
+    )
+    assert ja == jb and (ja["interaction"], ja["depth"], ja["gain"]) == ("mean", "constant", 3.0)
+    assert jc.pop("gain") == "3:3:30" and {**ja, "gain": None} == {**jc, "gain": None}
     with pytest.raises(SystemExit) as exc:
         main([*common, "--controller", "points/now/constant"])
     assert exc.value.code == 2

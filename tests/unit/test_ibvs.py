@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 
 from vsgym.cameras import PinholeCamera, UnifiedCamera
-from vsgym.controllers import DEPTH_MODES, IBVS, INTERACTION_MODES, AdaptiveGain, make_features
+from vsgym.controllers import (
+    DEPTH_MODES,
+    IBVS,
+    INTERACTION_MODES,
+    AdaptiveGain,
+    as_gain,
+    make_features,
+)
 from vsgym.freecam import random_start_poses, run_servo
 from vsgym.geometry import invert, pose_from_rotvec, transform_points
 from vsgym.targets import get_target
@@ -66,6 +73,18 @@ def test_adaptive_gain_follows_visp_formula():
     assert g(e)[0] == pytest.approx(3.6 * np.exp(-30 * 0.3 / 3.6) + 0.4)
     with pytest.raises(ValueError, match="gain_zero must be >= gain_inf"):
         AdaptiveGain(0.1, 0.4, 1.0)
+
+
+def test_as_gain_reads_a_number_or_visp_text():
+    assert as_gain(2) == 2.0 and as_gain("0.5") == 0.5
+    assert as_gain("24:3") == AdaptiveGain(24.0, 3.0, 30.0)  # ViSP's order, default slope
+    g = AdaptiveGain(24.0, 3.0, 12.5)
+    assert as_gain(str(g)) == g and str(g) == "24:3:12.5" and as_gain(g) is g
+    for bad in ("fast", "1:2:3:4", "", "0", "-1", "nan", "3:24"):
+        with pytest.raises(ValueError, match="gain"):
+            as_gain(bad)
+    with pytest.raises(TypeError, match="gain must be a real number"):
+        as_gain(True)
 
 
 def test_adaptive_gain_speeds_up_the_final_convergence():

@@ -1,9 +1,12 @@
 """The analytic baseline family: names, selections, Q per variant, what eig(Q) can tell."""
 
+import json
+
 import numpy as np
 import pytest
 
 from vsgym.cameras import PinholeCamera
+from vsgym.controllers import AdaptiveGain
 from vsgym.controllers import robustness as rb
 from vsgym.controllers.variants import (
     Variant,
@@ -105,6 +108,26 @@ def test_a_variant_carries_the_env_base_gain_by_name():
         with_gains(sel, [])
     with pytest.raises(TypeError, match="gain must be a number"):
         Variant("points", gain="2")
+
+
+def test_a_variant_takes_visp_adaptive_gain_by_name():
+    v = parse_variant("points/current/constant@24:3")
+    assert v.gain == AdaptiveGain(24.0, 3.0, 30.0) and v.name.endswith("@24:3:30")
+    assert parse_variant(v.name) == v
+    # JSON records and env kwargs hold its text, which the env parses back
+    assert v.env_kwargs()["base_gain"] == "24:3:30" and describe(v)["gain"] == "24:3:30"
+    assert json.loads(json.dumps(describe(v)))["gain"] == "24:3:30"
+    mixed = with_gains([Variant("points", "current", "constant")], [8, AdaptiveGain(24, 3)])
+    assert [x.name for x in mixed] == [
+        "points/current/constant@8",
+        "points/current/constant@24:3:30",
+    ]
+    assert {x.gain for x in select_variants("points/*/constant@12:4", 4)} == {
+        AdaptiveGain(12.0, 4.0)
+    }
+    for bad in ("points@3:24", "points@1:2:3:4", "points@a:b"):
+        with pytest.raises(ValueError, match="the gain after @"):
+            parse_variant(bad)
 
 
 def test_goal_depths():

@@ -125,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate, print the summary, write JSON, figure and video."""
     from vsgym.envs import ENV_IDS, MODEL_ENV_IDS
     from vsgym.envs.evaluation import EPISODES_PER_TASK, evaluate_policy
-    from vsgym.envs.policies import ModelPolicy, make_policy
+    from vsgym.envs.policies import AnalyticPolicy, ModelPolicy, make_policy
     from vsgym.io import check_output, write_json
 
     check_outputs(args, "evaluate.png")  # before any work: a bad path fails now
@@ -176,6 +176,9 @@ def run(args: argparse.Namespace) -> int:
         **backend_options(args),
     )
     summary = result.summary()
+    if isinstance(policy, AnalyticPolicy):  # the law that ran, whatever it was named by
+        gain = policy.gain if isinstance(policy.gain, float) else str(policy.gain)
+        summary.update(interaction=policy.interaction, depth=policy.depth, gain=gain)
     title = args.controller
     if isinstance(policy, ModelPolicy):  # which model, in the JSON and the figure
         summary.update(model=str(policy.path), algo=policy.algorithm)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from vsgym.commands._preflight import check_env_policy, check_model, check_outputs
 from vsgym.commands.evaluate import _kv
 from vsgym.parallel import add_backend_args, backend_options
+
+if TYPE_CHECKING:
+    from vsgym.controllers import AdaptiveGain
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -72,8 +75,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     best.add_argument(
         "--gains",
         default=None,
-        help="comma list of base gains (1/s), e.g. 1,2,4,8: every variant at each, so the "
-        "best single one is tuned on its gain as well (a variant's own @GAIN is replaced)",
+        help="comma list of base gains (1/s), e.g. 1,2,4,8, or ViSP adaptive gains "
+        "L0:LINF[:SLOPE] (24:3): every variant at each, so the best single one is tuned on "
+        "its gain as well (a variant's own @GAIN is replaced)",
     )
     best.add_argument(
         "--select-episodes", type=int, default=100, help="training episodes per variant"
@@ -255,14 +259,17 @@ def _model_list(flag: str, value: str | None) -> list[str | None]:
     return paths
 
 
-def _gains(text: str | None) -> tuple[float, ...]:
-    """The gains of ``--gains`` (empty without it)."""
+def _gains(text: str | None) -> tuple[float | AdaptiveGain, ...]:
+    """The gains of ``--gains`` (empty without it): numbers, or adaptive L0:LINF[:SLOPE]."""
+    from vsgym.controllers import as_gain
+
     if text is None:
         return ()
+    usage = f"--gains takes a comma list of numbers > 0 or L0:LINF[:SLOPE], got {text!r}"
     try:
-        gains = tuple(float(g) for g in text.split(",") if g.strip())
-    except ValueError:
-        raise ValueError(f"--gains takes a comma list of numbers > 0, got {text!r}") from None
-    if not gains or not all(math.isfinite(g) and g > 0 for g in gains):
-        raise ValueError(f"--gains takes a comma list of numbers > 0, got {text!r}")
+        gains = tuple(as_gain(g.strip()) for g in text.split(",") if g.strip())
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{usage}: {exc}") from None
+    if not gains:
+        raise ValueError(usage)
     return gains
