@@ -47,7 +47,6 @@ def classify(trace: list[dict], at_limit: bool) -> dict:
     last = trace[-1]
     steps = len(trace) - 1
     reason = last.get("end_reason")
-    kind = None
     if last.get("is_success"):
         kind = None
     elif reason == "lost_features":
