@@ -272,6 +272,10 @@ tuned_residual Malis7 points 24 120 points/current/constant,points/mean/constant
   6,12,24,24:12,32:8 -kl "--set learning_rate=3e-4 --set target_kl=0.02"
 $V/python benchmarks/paired_heldout.py $OUT/Malis7-points-g24-pp120-kl/ppo/* \
   --baseline points/current/constant@24:12 --json $OUT/paired-malis7-pp120-kl.json
+tuned_residual Tahri6 sdelta 6 120 sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant \
+  3,6,12,12:3,12:4 -kl "--set learning_rate=3e-4 --set target_kl=0.02"
+$V/python benchmarks/paired_heldout.py $OUT/Tahri6-sdelta-g6-pp120-kl/ppo/* \
+  --baseline sdelta/current/constant@12:4 --json $OUT/paired-tahri6-pp120-kl.json
 $V/vsgym study robustness-learned $T6 --policies analytic,residual \
   --residual-model "$(models Tahri6-sdelta-g6-pp120)" --controller sdelta/current/constant@6 \
   --variants sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant \
