@@ -199,14 +199,17 @@ $V/vsgym study robustness-learned $M7 --policies analytic,residual \
 # 22 Dec 2026, later: the family tuned on its base gain (training seeds 0-49) on the +-40 px
 # and +-120 px boxes. This loop covers the main settings; the 89 that ran (gains 1-96, the
 # point laws with per-point depths too) are listed in docs/residual-tuned-runs.json "tuning"
+tune() {  # TARGET FEATURES/INTERACTION/DEPTH PP GAINS...: the base alone, 50 training seeds
+  local t=$1 f i d pp=$3; IFS=/ read -r f i d <<< "$2"; shift 3
+  for g in "$@"; do
+    $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 50 --seed 0 \
+      --env-kwargs base=$f base_interaction=$i base_depth=$d pp_error=$pp base_gain=$g \
+      --json $OUT/select/$t-pp$pp-$f-$i-$d-g$g.json
+  done
+}
 for P in 40 120; do for t in Tahri6 Malis7; do
   for v in points/current/constant points/mean/constant sdelta/current/constant it/desired/constant; do
-    IFS=/ read -r f i d <<< "$v"
-    for g in 3 6 12 24; do
-      $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 50 --seed 0 \
-        --env-kwargs base=$f base_interaction=$i base_depth=$d pp_error=$P base_gain=$g \
-        --json $OUT/select/$t-pp$P-$f-$i-$d-g$g.json
-    done
+    tune $t $v $P 3 6 12 24
   done
 done; done
 # the earlier residuals paired with the tuned bases on the test seeds, and the tuned bases' maps
@@ -225,14 +228,15 @@ $V/vsgym study robustness-learned $T6 --policies analytic --controller it/curren
   --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --json $OUT/maps/tahri6-x1.5-tuned4.json
 # residual PPO on a tuned base (TARGET FEATURES GAIN PP), 3 seeds, three jobs at a time; the
 # paired test outcomes; the +-160 px map with the variants (VARIANTS) tuned on GAINS;
-# optionally a run-name SUFFIX and more training flags (EXTRA)
+# optionally a run-name SUFFIX, more training flags (EXTRA) and a variant to pair with too
 tuned_residual() {
-  local t=$1 b=$2 g=$3 pp=$4 variants=$5 gains=$6 suffix=${7:-} extra=${8:-}
+  local t=$1 b=$2 g=$3 pp=$4 variants=$5 gains=$6 suffix=${7:-} extra=${8:-} baseline=${9:-}
   local tp="base=$b base_interaction=current base_depth=constant base_gain=$g pp_error=$pp $G"
   local run=$t-$b-g$g-pp$pp$suffix env="--env vsgym/ResidualServo$t-v0"
   for seed in 0 1 2; do echo "$env --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
     | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON $extra || true"
-  $V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
+  $V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* ${baseline:+--baseline $baseline} \
+    --json $OUT/paired-$run.json
   $V/vsgym study robustness-learned $env --policies analytic,residual --residual-model "$(models $run)" \
     --controller $b/current/constant@$g --variants $variants --gains $gains \
     --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
@@ -245,17 +249,9 @@ tuned_residual Malis7 points 8 40 points/current/constant,points/mean/constant 4
 
 # 22 Dec 2026, third session. ViSP's adaptive gain L0:LINF (slope 30) for the tuned bases,
 # training seeds 0-49; then every failure of the tuned bases on the test seeds, classified
-adaptive() {  # TARGET FEATURES PP GAINS...
-  local t=$1 b=$2 pp=$3; shift 3
-  for g in "$@"; do
-    $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller zero --episodes 50 --seed 0 \
-      --env-kwargs base=$b base_interaction=current base_depth=constant pp_error=$pp base_gain=$g \
-      --json $OUT/select/$t-pp$pp-$b-g$g.json
-  done
-}
-adaptive Malis7 points 120 48:8 32:8 32:12 24:8 24:12 48:12 32:4
-adaptive Tahri6 sdelta 120 12:3 12:2 16:3 9:3 12:4 8:2
-adaptive Malis7 points 40 16:4 16:6 12:4 24:6
+tune Malis7 points/current/constant 120 48:8 32:8 32:12 24:8 24:12 48:12 32:4
+tune Tahri6 sdelta/current/constant 120 12:3 12:2 16:3 9:3 12:4 8:2
+tune Malis7 points/current/constant 40 16:4 16:6 12:4 24:6
 for base in "Malis7 points/current/constant@24 120" "Tahri6 sdelta/current/constant@6 120" \
   "Malis7 points/current/constant@8 40"; do
   set -- $base
@@ -269,13 +265,9 @@ $V/python benchmarks/paired_heldout.py $OUT/Tahri6-sdelta-g6-pp120/ppo/* \
 # residual PPO on malis7's +-120 px box with the optimiser stabilised (SB3's learning rate,
 # a KL limit), the map with the adaptive gains among the tuned ones; the tahri6 map likewise
 tuned_residual Malis7 points 24 120 points/current/constant,points/mean/constant,sdelta/current/constant,it/desired/constant \
-  6,12,24,24:12,32:8 -kl "--set learning_rate=3e-4 --set target_kl=0.02"
-$V/python benchmarks/paired_heldout.py $OUT/Malis7-points-g24-pp120-kl/ppo/* \
-  --baseline points/current/constant@24:12 --json $OUT/paired-malis7-pp120-kl.json
+  6,12,24,24:12,32:8 -kl "--set learning_rate=3e-4 --set target_kl=0.02" points/current/constant@24:12
 tuned_residual Tahri6 sdelta 6 120 sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant \
-  3,6,12,12:3,12:4 -kl "--set learning_rate=3e-4 --set target_kl=0.02"
-$V/python benchmarks/paired_heldout.py $OUT/Tahri6-sdelta-g6-pp120-kl/ppo/* \
-  --baseline sdelta/current/constant@12:4 --json $OUT/paired-tahri6-pp120-kl.json
+  3,6,12,12:3,12:4 -kl "--set learning_rate=3e-4 --set target_kl=0.02" sdelta/current/constant@12:4
 $V/vsgym study robustness-learned $T6 --policies analytic,residual \
   --residual-model "$(models Tahri6-sdelta-g6-pp120)" --controller sdelta/current/constant@6 \
   --variants sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant \

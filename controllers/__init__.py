@@ -16,6 +16,7 @@ from vsgym.controllers.ibvs import (
     AdaptiveGain,
     FeatureSet,
     as_gain,
+    gain_json,
 )
 from vsgym.controllers.invariant import (
     InvariantFeatures,
@@ -34,6 +35,7 @@ from vsgym.targets import Target
 __all__ = [
     "AdaptiveGain",
     "as_gain",
+    "gain_json",
     "DEPTH_MODES",
     "FEATURE_SETS",
     "FeatureSet",

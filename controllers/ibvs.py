@@ -24,6 +24,7 @@ __all__ = [
     "FeatureSet",
     "AdaptiveGain",
     "as_gain",
+    "gain_json",
     "IBVS",
     "INTERACTION_MODES",
     "DEPTH_MODES",
@@ -127,6 +128,11 @@ def as_gain(value: Any, name: str = "gain") -> float | AdaptiveGain:
             return AdaptiveGain(*numbers)
         value = numbers[0]
     return finite_scalar(name, value, positive=True)
+
+
+def gain_json(gain: float | AdaptiveGain) -> float | str:
+    """A gain for JSON records and env kwargs: the number, or an adaptive gain's text."""
+    return str(gain) if isinstance(gain, AdaptiveGain) else gain
 
 
 def _apparent_size(camera: Camera, uv: Pixels) -> FloatArray:

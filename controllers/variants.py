@@ -58,7 +58,7 @@ from vsgym._checks import choice, float_array
 from vsgym._types import FloatArray, Pose
 from vsgym.cameras import Camera
 from vsgym.controllers import FEATURE_SETS, make_features
-from vsgym.controllers.ibvs import IBVS, INTERACTION_MODES, AdaptiveGain, as_gain
+from vsgym.controllers.ibvs import IBVS, INTERACTION_MODES, AdaptiveGain, as_gain, gain_json
 from vsgym.controllers.invariant import MIN_POINTS_6DOF
 from vsgym.geometry import invert, pose_from_rotvec, transform_points
 from vsgym.targets import Target
@@ -107,14 +107,12 @@ class Variant:
         choice("variant features", self.features, tuple(FEATURE_SETS))
         choice("variant interaction", self.interaction, INTERACTION_MODES)
         choice("variant depth", self.depth, VARIANT_DEPTHS)
-        if self.gain is not None and not isinstance(self.gain, AdaptiveGain):
-            if isinstance(self.gain, bool) or not isinstance(self.gain, (int, float)):
+        if self.gain is not None:
+            if isinstance(self.gain, str):  # text is read where it arrives (parse_variant)
                 raise TypeError(
                     f"variant gain must be a number or an AdaptiveGain, got {self.gain!r}"
                 )
-            if not np.isfinite(self.gain) or self.gain <= 0:
-                raise ValueError(f"variant gain must be finite and > 0, got {self.gain!r}")
-            object.__setattr__(self, "gain", float(self.gain))
+            object.__setattr__(self, "gain", as_gain(self.gain, "variant gain"))
         if self.features == "invariant" and self.depth == "constant":
             raise ValueError(
                 f"variant {self.name!r}: the invariant features see no translation at one "
@@ -155,7 +153,7 @@ class Variant:
             "base_depth": self.depth,
         }
         if self.gain is not None:
-            kwargs["base_gain"] = _gain_json(self.gain)
+            kwargs["base_gain"] = gain_json(self.gain)
         return kwargs
 
     def controller(
@@ -226,11 +224,6 @@ def parse_variant(
             f"bare FEATURES, with an optional @GAIN; got {text!r}"
         )
     return Variant(*parts, gain)
-
-
-def _gain_json(gain: float | AdaptiveGain) -> float | str:
-    """A gain for JSON and env kwargs: the number, or an adaptive gain's text."""
-    return str(gain) if isinstance(gain, AdaptiveGain) else gain
 
 
 def _split_gain(text: str) -> tuple[str, float | AdaptiveGain | None]:
@@ -392,5 +385,5 @@ def describe(variant: Variant) -> dict[str, Any]:
         "local_class": "/".join(variant.local_class),
     }
     if variant.gain is not None:
-        record["gain"] = _gain_json(variant.gain)
+        record["gain"] = gain_json(variant.gain)
     return record

@@ -177,8 +177,11 @@ def run(args: argparse.Namespace) -> int:
     )
     summary = result.summary()
     if isinstance(policy, AnalyticPolicy):  # the law that ran, whatever it was named by
-        gain = policy.gain if isinstance(policy.gain, float) else str(policy.gain)
-        summary.update(interaction=policy.interaction, depth=policy.depth, gain=gain)
+        from vsgym.controllers import gain_json
+
+        summary.update(
+            interaction=policy.interaction, depth=policy.depth, gain=gain_json(policy.gain)
+        )
     title = args.controller
     if isinstance(policy, ModelPolicy):  # which model, in the JSON and the figure
         summary.update(model=str(policy.path), algo=policy.algorithm)
