@@ -270,6 +270,17 @@ class IBVS:
             twist: (..., 6) camera velocity (v, omega), camera frame.
             error: (..., k) feature error s - s*.
         """
+        e, L = self.error_and_interaction(uv, true_depth, runs)
+        return self.law(e, L, uv, strict=strict), e
+
+    def error_and_interaction(
+        self, uv: Pixels, true_depth: FloatArray | None = None, runs: np.ndarray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """The feature error s - s* (..., k) and L_hat (..., k, 6) at the current pixels.
+
+        The first half of ``twist``, for a law that corrects L_hat before using it (an
+        on-line ``vsgym.controllers.broyden.BroydenCorrection``).
+        """
         uv = float_array("uv", uv, self.uv_star.shape[-2:])
         if self.interaction == "desired":
             s = self.features.value(uv)
@@ -282,6 +293,13 @@ class IBVS:
         e = self.features.error(s, self._reference("s_star", runs))
         if self.interaction == "desired":
             L = np.broadcast_to(self._reference("L_star", runs), e.shape + (6,))
+        return e, L
+
+    def law(self, e: FloatArray, L: FloatArray, uv: Pixels, *, strict: bool = False) -> Twist:
+        """The twist -lambda L^+ e (..., 6) at the pixels ``uv``: the second half of ``twist``.
+
+        A run with a non-finite e or L gets a NaN twist; with ``strict``, ``ValueError``.
+        """
         # a scalar gain multiplies as the array of it would, without making the array
         adaptive = isinstance(self.gain, AdaptiveGain)
         lam = self.gain(e).reshape(-1, 1) if adaptive else self.gain
@@ -296,7 +314,7 @@ class IBVS:
             vf = np.full((len(ok), 6), np.nan)
             lam_ok = lam[ok] if adaptive else lam
             vf[ok] = -lam_ok * pseudo_inverse_apply(Lf[ok], ef[ok], self.pinv_threshold)
-        return vf.reshape(e.shape[:-1] + (6,)), e
+        return vf.reshape(e.shape[:-1] + (6,))
 
 
 def _value_and_interaction(

@@ -5,7 +5,9 @@ A variant is the control law v = -lambda L_hat^+ (s - s*) with
 - FEATURES: a feature set of ``FEATURE_SETS`` (the family uses ``FAMILY_FEATURES``:
   points, sdelta, it, and invariant where the target has >= 6 points);
 - INTERACTION: L_hat at the "current" features, at the "desired" ones, or the "mean" of
-  both (``INTERACTION_MODES``);
+  both (``INTERACTION_MODES``); outside the family, "broyden": the current one plus a
+  correction learned on line from the feature change each twist produced
+  (``vsgym.controllers.broyden``; a policy's law, run in the envs' episodes);
 - DEPTH: the depths in L_hat, from the nominal model only (``VARIANT_DEPTHS``):
   "desired" (per point, the nominal depths at the goal), "constant" (their mean for
   every point: textbook IBVS with a single Z), "estimated" (the nominal depths at the
@@ -18,8 +20,8 @@ the env's default, 1: a baseline is tuned on its gain as a learner on its steps,
 ``with_gains``); a bare feature-set name
 (``points``) takes the caller's default modes (``current``/``estimated`` for policies,
 the env's base controller); in a selection,
-``*`` stands for every value of a part (``points/*/constant``) and ``all`` for the
-whole family of a target.
+``*`` stands for every value of a part in the family (``points/*/constant``: not
+"broyden", which is named in full) and ``all`` for the whole family of a target.
 
 **What the local analysis can and cannot tell apart** (Malis 2003, eq. 14: Q =
 L_hat^+ L at the goal; checked numerically against the actual control law by
@@ -42,7 +44,9 @@ relative weights sum to zero on equal goal depths: on the square with the map's 
 direction (+1, -1, -1, +1) its Q does not depend on the error at all, while the
 per-point variants' Q does. What separates current, desired and mean (and estimated
 from desired) is the non-linear loop away from the goal: the maps' empirical
-convergence and the env's episodes, not eig(Q) nor Bauer-Fike.
+convergence and the env's episodes, not eig(Q) nor Bauer-Fike. The "broyden" law
+starts as "current" (no correction yet) and shares its Q at the start; what its
+correction makes of the loop shows in episodes only.
 """
 
 from __future__ import annotations
@@ -65,6 +69,7 @@ from vsgym.targets import Target
 
 __all__ = [
     "FAMILY_FEATURES",
+    "VARIANT_INTERACTIONS",
     "VARIANT_DEPTHS",
     "Variant",
     "goal_depths",
@@ -80,6 +85,9 @@ __all__ = [
 FAMILY_FEATURES: tuple[str, ...] = ("points", "sdelta", "it", "invariant")
 """Feature sets of the family (invariant only for targets of >= 6 points)."""
 
+VARIANT_INTERACTIONS: tuple[str, ...] = (*INTERACTION_MODES, "broyden")
+"""L_hat of a variant: the family's, and the on-line corrected "broyden" (see the module)."""
+
 VARIANT_DEPTHS: tuple[str, ...] = ("desired", "constant", "estimated")
 """Depth models of a variant, all from the nominal model ("true" would be an oracle)."""
 
@@ -90,7 +98,7 @@ class Variant:
 
     Args:
         features: a key of ``FEATURE_SETS``.
-        interaction: one of ``INTERACTION_MODES``.
+        interaction: one of ``VARIANT_INTERACTIONS``.
         depth: one of ``VARIANT_DEPTHS``.
         gain: lambda of the residual env's base controller, 1/s (``base_gain``), or an
             ``AdaptiveGain`` (ViSP's: high near the goal, low far from it); None: the
@@ -105,7 +113,7 @@ class Variant:
 
     def __post_init__(self) -> None:
         choice("variant features", self.features, tuple(FEATURE_SETS))
-        choice("variant interaction", self.interaction, INTERACTION_MODES)
+        choice("variant interaction", self.interaction, VARIANT_INTERACTIONS)
         choice("variant depth", self.depth, VARIANT_DEPTHS)
         if self.gain is not None:
             if isinstance(self.gain, str):  # text is read where it arrives (parse_variant)
@@ -129,6 +137,11 @@ class Variant:
 
     def __str__(self) -> str:
         return self.name
+
+    @property
+    def model_interaction(self) -> str:
+        """The ``IBVS`` interaction of the model law: "broyden" starts as "current"."""
+        return "current" if self.interaction == "broyden" else self.interaction
 
     @property
     def local_class(self) -> tuple[str, str]:
@@ -167,6 +180,8 @@ class Variant:
     ) -> IBVS:
         """The variant's IBVS for a nominal camera, reference image and nominal goal depths.
 
+        For "broyden", the law it starts from (``model_interaction``).
+
         Args:
             camera_hat: the nominal camera of the feature set.
             uv_star: (N, 2) reference pixels (the true camera's image at the goal).
@@ -177,7 +192,12 @@ class Variant:
         """
         feats = make_features(self.features, camera_hat, target)
         return IBVS(
-            feats, uv_star, depth_hat, gain=gain, interaction=self.interaction, depth=self.depth
+            feats,
+            uv_star,
+            depth_hat,
+            gain=gain,
+            interaction=self.model_interaction,
+            depth=self.depth,
         )
 
 

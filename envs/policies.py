@@ -26,6 +26,7 @@ from vsgym.controllers import (
     as_gain,
     make_features,
 )
+from vsgym.controllers.broyden import BROYDEN_RATE, BroydenCorrection
 from vsgym.envs.layout import pixels_from_scaled
 from vsgym.envs.task import EpisodeModel
 from vsgym.envs.zoom_control import (
@@ -39,6 +40,7 @@ __all__ = [
     "AnalyticPolicy",
     "CONTROLLERS",
     "POLICY_DEPTH_MODES",
+    "POLICY_INTERACTIONS",
     "FixedZoom",
     "HeuristicZoom",
     "MarginZoom",
@@ -55,6 +57,9 @@ __all__ = [
 CONTROLLERS: tuple[str, ...] = tuple(FEATURE_SETS)
 """Names of the analytic controllers: one per feature set of ``vsgym.controllers``."""
 
+POLICY_INTERACTIONS: tuple[str, ...] = (*INTERACTION_MODES, "broyden")
+"""L_hat of an analytic policy: the controllers' modes, or "broyden" (current, corrected
+on line from the motion it produced: ``vsgym.controllers.broyden``)."""
 POLICY_DEPTH_MODES: tuple[str, ...] = ("estimated", "constant", "desired")
 """Depths an analytic policy may use in L_hat: all from the nominal model."""
 SATURATIONS: tuple[str, ...] = ("clip", "scale")
@@ -72,10 +77,14 @@ class AnalyticPolicy:
             component clipped to [-1, 1], which turns the direction) or "scale" (the whole
             twist scaled down by its largest ratio, keeping the direction: ViSP's
             ``vpRobot::saturateVelocities``).
-        interaction: "current", "desired" or "mean" (see ``vsgym.controllers.IBVS``).
+        interaction: "current", "desired" or "mean" (see ``vsgym.controllers.IBVS``), or
+            "broyden": the current L_hat plus a correction learned on line from the
+            feature change each step's twist produced (``vsgym.controllers.broyden``;
+            not in zoom envs, whose focal changes move the features too).
         depth: the depths in L_hat, from the nominal model only: "estimated" (the nominal
             depths at the goal scaled by the apparent size), "constant" (their mean for
             every point: a single Z), or "desired" (the nominal depths at the goal).
+        broyden_rate: the rate of the "broyden" correction, in (0, 1].
 
     In a zoom env, the focal rate comes from the heuristic zoom law
     (``vsgym.controllers.zoom.BorderSizeZoom``: zoom out near the border, keep the size
@@ -84,7 +93,9 @@ class AnalyticPolicy:
     the principal point with f); the invariant controller needs no such correction.
 
     Call ``reset(env)`` after each ``env.reset`` (it reads the new nominal model), then
-    ``policy(obs)`` at every step.
+    ``policy(obs)`` at every step. Where the env receives another action than the
+    policy's (a residual env adds its correction), ``applied(action)`` tells the policy,
+    for the "broyden" law's learning.
     """
 
     def __init__(
@@ -95,6 +106,7 @@ class AnalyticPolicy:
         interaction: str = "current",
         depth: str = "estimated",
         saturation: str = "clip",
+        broyden_rate: float = BROYDEN_RATE,
     ) -> None:
         if controller not in FEATURE_SETS:
             raise ValueError(
@@ -102,7 +114,8 @@ class AnalyticPolicy:
             )
         self.name = controller
         self.gain = as_gain(gain)
-        self.interaction = choice("interaction", interaction, INTERACTION_MODES)
+        self.interaction = choice("interaction", interaction, POLICY_INTERACTIONS)
+        self._broyden = BroydenCorrection(broyden_rate) if interaction == "broyden" else None
         # "true" would read the true depths: an oracle, not a policy
         self.depth = choice("depth", depth, POLICY_DEPTH_MODES)
         self.saturation = choice("saturation", saturation, SATURATIONS)
@@ -124,6 +137,13 @@ class AnalyticPolicy:
 
             cam = model.camera
             self._zoom_law = BorderSizeZoom(cam.width, cam.height, model.zoom)
+        if self._broyden is not None:
+            if model.zoom is not None:
+                raise ValueError(
+                    "the 'broyden' interaction does not run in a zoom env (its focal "
+                    "changes move the features beside the twist); use 'current'"
+                )
+            self._broyden.reset()
         self._invariant = getattr(feats, "intrinsics_invariant", False)
         # depths: the nominal ones at the goal, scaled by the apparent size (no oracle)
         self._ibvs = IBVS(
@@ -131,7 +151,7 @@ class AnalyticPolicy:
             model.uv_star,
             model.depth_star,
             gain=self.gain,
-            interaction=self.interaction,
+            interaction="current" if self._broyden is not None else self.interaction,
             depth=self.depth,
         )
 
@@ -139,8 +159,16 @@ class AnalyticPolicy:
         """The controller's camera twist (6,) for current pixels (N, 2)."""
         if self._ibvs is None:
             raise ValueError("call policy.reset(env) after env.reset()")
-        v, _ = self._ibvs.twist(uv)
-        return v
+        if self._broyden is None:
+            return self._ibvs.twist(uv)[0]
+        e, L = self._ibvs.error_and_interaction(uv)
+        return self._ibvs.law(e, self._broyden.jacobian(e, L), uv)
+
+    def applied(self, action: np.ndarray) -> None:
+        """The action the env received at this step, where it is not the policy's."""
+        if self._broyden is not None:
+            twist = np.asarray(action, dtype=float)[:6] * self._model.max_twist
+            self._broyden.moved(twist * self._model.dt)
 
     def __call__(self, obs) -> np.ndarray:
         """Action for an observation of the env (features or dict mode).
@@ -177,7 +205,9 @@ class AnalyticPolicy:
             new_focal = self._zoom_law(uv[None], np.array([focal]), m.dt)[0]
             rate = (new_focal - focal) / (m.dt * lens.max_rate)
             action = np.append(action, np.clip(rate, -1.0, 1.0))
-        return action.astype(np.float32)
+        action = action.astype(np.float32)
+        self.applied(action)  # the env's, unless a wrapper tells otherwise
+        return action
 
 
 class FixedZoom:
@@ -622,7 +652,8 @@ def make_policy(
             ``model`` on any env) or "zero" (the residual env's base controller alone).
         env_id: the env it drives.
         gain: the analytic controller's lambda, 1/s, or an ``AdaptiveGain``.
-        interaction: its L_hat ("current", "desired", "mean").
+        interaction: its L_hat (``POLICY_INTERACTIONS``: "current", "desired", "mean",
+            "broyden").
         depth: its depths (``POLICY_DEPTH_MODES``).
         model: the zip of "model", "zoom-agent" or "residual-zoom".
         policy_kwargs: the zoom policy's parameters (e.g. ``{"focal": 1200}`` for

@@ -53,7 +53,8 @@ class ResidualAction(gym.Wrapper):
 
     A zero action applies the base action bit for bit. The base policy follows the
     ``AnalyticPolicy`` protocol (``reset(env)`` after each reset, ``policy(obs)`` per
-    step, on the servo env's observation); None gives ``a_base = 0`` (pure RL).
+    step, on the servo env's observation; ``applied(action)``, where it has one, is told
+    what the servo env received); None gives ``a_base = 0`` (pure RL).
 
     **Observation**: the servo env's features, ``base_action`` (the base action for the
     next step), ``feature_velocity`` (change of the scaled pixels over the last step, per
@@ -138,6 +139,9 @@ class ResidualAction(gym.Wrapper):
     def step(self, action):
         """Apply the base action plus ``residual_scale`` times the correction."""
         applied = residual_applied(action, self._base_action, self.residual_scale)
+        tell = getattr(self._policy, "applied", None)
+        if tell is not None:  # a base that learns from the motion (the "broyden" law)
+            tell(applied)
         servo_obs, reward, term, trunc, info = self.env.step(applied)
         self._applied = applied
         obs = self._observation(servo_obs)

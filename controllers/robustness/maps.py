@@ -309,8 +309,14 @@ def robustness_map(
     # a feature set alone keeps the maps' historical controller: nominal depths at the
     # goal, current L_hat in the loop
     interaction, depth_model = (
-        ("current", "desired") if variant is None else (variant.interaction, variant.depth)
+        ("current", "desired") if variant is None else (variant.model_interaction, variant.depth)
     )
+    if empirical and variant is not None and variant.interaction == "broyden":
+        raise ValueError(
+            f"variant {variant.name!r}: the on-line correction runs in the envs' episodes "
+            "(vsgym study robustness-learned), not in this map's free-camera loop; use "
+            "empirical=False for its eig(Q) (the current law's, where it starts)"
+        )
     make = feature_factory(features if variant is None else variant.features, target)
     if not isinstance(x, ErrorAxis) or not isinstance(y, ErrorAxis):
         raise TypeError("x and y must be ErrorAxis (see parse_axis)")

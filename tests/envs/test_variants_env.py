@@ -59,3 +59,62 @@ def test_best_analytic_on_training_conditions_is_the_constant_depth_on_the_squar
     assert rates["points/current/constant"] > rates["points/current/desired"]
     with pytest.raises(ValueError, match="at least one variant"):
         select_best_analytic("vsgym/ResidualServo-v0", [])
+
+
+def test_the_broyden_base_learns_the_plant_where_the_current_law_fails():
+    """malis7 with the principal point up to 120 px off: on a seed where the tuned point
+    law does not converge, the same law with L_hat corrected on line does."""
+    from vsgym.envs.evaluation import run_episode
+    from vsgym.envs.policies import ZeroAction
+
+    ends = {}
+    for interaction in ("current", "broyden"):
+        env = make_env(
+            "vsgym/ResidualServoMalis7-v0",
+            pp_error=120,
+            base="points",
+            base_interaction=interaction,
+            base_depth="constant",
+            base_gain=24,
+        )
+        try:
+            ends[interaction] = run_episode(env, ZeroAction(), seed=6)[-1]
+        finally:
+            env.close()
+    assert not ends["current"]["is_success"] and ends["broyden"]["is_success"]
+
+
+def test_the_residual_env_tells_a_broyden_base_what_it_applied():
+    """The base learns from the motion the servo env was given (base plus correction)."""
+    env = make_env(
+        "vsgym/ResidualServoMalis7-v0",
+        base="points",
+        base_interaction="broyden",
+        base_depth="constant",
+    )
+    try:
+        env.reset(seed=0)
+        broyden = env.get_wrapper_attr("_policy")._broyden
+        e0, J0 = broyden._last
+        _, _, _, _, info = env.step(np.full(env.action_space.shape, 0.5, dtype=np.float32))
+        applied = info["applied_action"].astype(float)
+        assert not np.allclose(applied, info["base_action"])
+        model = env.unwrapped.nominal_model
+        dx = applied * model.max_twist * model.dt
+        e1 = broyden._last[0]
+        expected = broyden.rate * np.outer((e1 - e0) - J0 @ dx, dx) / (dx @ dx)
+        np.testing.assert_allclose(broyden.D, expected, rtol=1e-12, atol=1e-15)
+    finally:
+        env.close()
+
+
+def test_the_broyden_law_is_refused_in_a_zoom_env():
+    from vsgym.envs.policies import AnalyticPolicy
+
+    env = make_env("vsgym/ZoomServo-v0")
+    try:
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match="zoom env"):
+            AnalyticPolicy("points", interaction="broyden").reset(env)
+    finally:
+        env.close()

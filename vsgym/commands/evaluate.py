@@ -72,9 +72,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--interaction",
-        choices=("current", "desired", "mean"),
+        choices=("current", "desired", "mean", "broyden"),
         default="current",
-        help="analytic controllers: L_hat at the current or desired features, or their mean",
+        help="analytic controllers: L_hat at the current or desired features, or their mean; "
+        "broyden: the current one corrected on line from the motion it produced",
     )
     p.add_argument(
         "--depth",
