@@ -6,10 +6,16 @@ with their record's ``env_kwargs`` (every model must have the same ones), and pr
 model its success rate, the paired McNemar test against the base and the median steps
 of its successes. ``--baseline VARIANT`` adds an analytic variant (tuned, e.g.
 ``points/current/constant@6``: its own gain) run on the same seeds: every model is also
-paired with it. ``--json`` writes the per-episode outcomes ([success, steps, end
-reason]) beside the summary.
+paired with it. ``--recorded FILE[:KEY]`` pairs with the rows of an earlier ``--json``
+record instead of models (``KEY``: one entry of a record's ``paired_test``, as in
+``docs/residual-*-runs.json``): its env and env_kwargs are used, its base is run again and
+must give the recorded episodes (else the record no longer pairs with this code), and its
+other rows join as they were recorded. ``--json`` writes the per-episode outcomes
+([success, steps, end reason]) beside the summary.
 
     python benchmarks/paired_heldout.py runs/x/ppo/*_1 runs/x/ppo/*_2 --workers 2 --json p.json
+    python benchmarks/paired_heldout.py --recorded docs/residual-tuned-runs.json:malis7-pp40-g8 \
+        --baseline points/broyden/constant@12
 """
 
 from __future__ import annotations
@@ -43,9 +49,23 @@ def outcomes(result) -> list[list]:
     return [[bool(e.success), int(e.steps), e.end_reason] for e in result.episodes]
 
 
+def recorded_rows(spec: str) -> dict:
+    """The paired record FILE[:KEY]: the whole file, or its ``paired_test`` entry KEY."""
+    path, _, key = spec.partition(":")
+    data = json.loads(Path(path).read_text())
+    if key:
+        tests = data.get("paired_test", {})
+        if key not in tests:
+            raise ValueError(f"{path} has no paired_test {key!r}; it has {sorted(tests)}")
+        data = tests[key]
+    if "rows" not in data or not data["rows"] or data["rows"][0]["label"] != "base":
+        raise ValueError(f"{spec} is not a paired record (rows, the first the base)")
+    return data
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("models", nargs="+", type=Path, help="run folders or model zips")
+    p.add_argument("models", nargs="*", type=Path, help="run folders or model zips")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=TEST_SEED)
     p.add_argument("--workers", type=int, default=1)
@@ -58,11 +78,22 @@ def main(argv: list[str] | None = None) -> int:
         help="an analytic variant on the same seeds (FEATURES/INTERACTION/DEPTH[@GAIN]); "
         "repeatable",
     )
+    p.add_argument("--recorded", default=None, metavar="FILE[:KEY]",
+                   help="pair with the rows of an earlier record (see above)")  # fmt: skip
     args = p.parse_args(argv)
+    if not args.models and args.recorded is None:
+        p.error("give run folders or model zips, or --recorded")
     baselines = [parse_variant(b) for b in args.baseline]  # a bad name fails before any work
     zips = [model_zip(m) for m in args.models]
     records = [record(z) for z in zips]
-    env_id, kwargs = records[0]["env_id"], records[0]["env_kwargs"]
+    old = recorded_rows(args.recorded) if args.recorded is not None else None
+    if old is not None:
+        ran = (old["seed"], len(old["rows"][0]["episodes"]))
+        if ran != (args.seed, args.episodes):
+            raise ValueError(f"{args.recorded} ran {ran[1]} seeds from {ran[0]}, not "
+                             f"{args.episodes} from {args.seed}")  # fmt: skip
+    first = old if old is not None else {"env": records[0]["env_id"], **records[0]}
+    env_id, kwargs = first["env"], first["env_kwargs"]
     for z, r in zip(zips, records):
         if (r["env_id"], r["env_kwargs"]) != (env_id, kwargs):
             raise ValueError(f"{z} was trained on {r['env_id']} {r['env_kwargs']}, not {kwargs}")
@@ -77,6 +108,13 @@ def main(argv: list[str] | None = None) -> int:
         result = evaluate_policy(env_id, row.pop("policy"), args.episodes, **run,
                                  env_kwargs=row["env_kwargs"])  # fmt: skip
         row["episodes"] = outcomes(result)
+    if old is not None:
+        if refs[0]["episodes"] != old["rows"][0]["episodes"]:
+            raise ValueError(f"the base no longer gives the episodes of {args.recorded}: "
+                             "its rows do not pair with this code")  # fmt: skip
+        models += [{"label": f"recorded {r['label']}", "env_kwargs": r.get("env_kwargs", kwargs),
+                    "episodes": r["episodes"]} for r in old["rows"][1:]]  # fmt: skip
+    for row in refs + models:
         row["successes"] = [e[0] for e in row["episodes"]]
         steps = [e[1] for e in row["episodes"] if e[0]]
         row["success_rate"] = float(np.mean(row["successes"]))

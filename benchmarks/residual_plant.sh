@@ -226,19 +226,22 @@ $V/vsgym study robustness-learned $T6 --policies analytic --controller it/curren
 $V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@4 --depth-imbalance 0.25 \
   --env-kwargs base=it base_interaction=current base_depth=constant error_scale=1.5 $G --x focal:-0.9:0.9 \
   --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 10 --json $OUT/maps/tahri6-x1.5-tuned4.json
-# residual PPO on a tuned base (TARGET FEATURES GAIN PP), 3 seeds, three jobs at a time; the
-# paired test outcomes; the +-160 px map with the variants (VARIANTS) tuned on GAINS;
-# optionally a run-name SUFFIX, more training flags (EXTRA) and a variant to pair with too
+# residual PPO on a tuned base (TARGET FEATURES[/INTERACTION] GAIN PP; interaction current
+# unless named), 3 seeds, three jobs at a time; the paired test outcomes; the +-160 px map with
+# the variants (VARIANTS) tuned on GAINS; optionally a run-name SUFFIX, more training flags
+# (EXTRA) and a variant to pair with too
 tuned_residual() {
-  local t=$1 b=$2 g=$3 pp=$4 variants=$5 gains=$6 suffix=${7:-} extra=${8:-} baseline=${9:-}
-  local tp="base=$b base_interaction=current base_depth=constant base_gain=$g pp_error=$pp $G"
+  local t=$1 b=${2%%/*} i=current g=$3 pp=$4 variants=$5 gains=$6 suffix=${7:-} extra=${8:-} baseline=${9:-}
+  [[ $2 == */* ]] && i=${2#*/}
+  local tp="base=$b base_interaction=$i base_depth=constant base_gain=$g pp_error=$pp $G"
   local run=$t-$b-g$g-pp$pp$suffix env="--env vsgym/ResidualServo$t-v0"
+  [[ $i == current ]] || run=$t-$b-$i-g$g-pp$pp$suffix
   for seed in 0 1 2; do echo "$env --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
     | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON $extra || true"
   $V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* ${baseline:+--baseline $baseline} \
     --json $OUT/paired-$run.json
   $V/vsgym study robustness-learned $env --policies analytic,residual --residual-model "$(models $run)" \
-    --controller $b/current/constant@$g --variants $variants --gains $gains \
+    --controller $b/$i/constant@$g --variants $variants --gains $gains \
     --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell 10 \
     --env-kwargs $tp --workers 2 --json $OUT/maps/$run.json --out $OUT/maps/$run
 }
@@ -252,12 +255,15 @@ tuned_residual Malis7 points 8 40 points/current/constant,points/mean/constant 4
 tune Malis7 points/current/constant 120 48:8 32:8 32:12 24:8 24:12 48:12 32:4
 tune Tahri6 sdelta/current/constant 120 12:3 12:2 16:3 9:3 12:4 8:2
 tune Malis7 points/current/constant 40 16:4 16:6 12:4 24:6
-for base in "Malis7 points/current/constant@24 120" "Tahri6 sdelta/current/constant@6 120" \
-  "Malis7 points/current/constant@8 40"; do
-  set -- $base
-  $V/python benchmarks/base_failures.py --env vsgym/ResidualServo$1-v0 --controller $2 \
-    --env-kwargs pp_error=$3 --json $OUT/failures-$1-$(echo $2 | tr '/@' '--')-pp$3.json
-done
+failures() {  # "TARGET VARIANT PP"...: each base's failures on the test seeds, classified
+  for base in "$@"; do
+    set -- $base
+    $V/python benchmarks/base_failures.py --env vsgym/ResidualServo$1-v0 --controller $2 \
+      --env-kwargs pp_error=$3 --json $OUT/failures-$1-$(echo $2 | tr '/@' '--')-pp$3.json
+  done
+}
+failures "Malis7 points/current/constant@24 120" "Tahri6 sdelta/current/constant@6 120" \
+  "Malis7 points/current/constant@8 40"
 $V/python benchmarks/paired_heldout.py $OUT/Malis7-points-g24-pp120/ppo/* \
   --baseline points/current/constant@24:12 --json $OUT/paired-malis7-pp120-adaptive.json
 $V/python benchmarks/paired_heldout.py $OUT/Tahri6-sdelta-g6-pp120/ppo/* \
@@ -274,3 +280,40 @@ $V/vsgym study robustness-learned $T6 --policies analytic,residual \
   --gains 3,6,12,12:3,12:4 --select-episodes 50 --depth-imbalance 0.25 --x pp:-160:160 --y focal:-0.6:0.6 \
   --grid 5 --episodes-per-cell 10 --workers 2 --json $OUT/maps/tahri6-pp120-adaptive.json \
   --env-kwargs base=sdelta base_interaction=current base_depth=constant base_gain=6 pp_error=120 $G
+
+# 22 Dec 2026, fourth session. The "broyden" law (L_hat corrected on line) tuned on training
+# seeds 0-49 like the gains above; paired on the test seeds with the constant-gain, adaptive
+# and residual policies; its failures; the +-160 px maps with it among the tuned variants
+tune Malis7 points/broyden/constant 120 2 4 8 12 24 24:12
+tune Malis7 points/broyden/desired 120 8
+tune Malis7 sdelta/broyden/constant 120 6
+tune Malis7 it/broyden/desired 120 6
+tune Malis7 points/broyden/constant 40 4 8 12
+tune Tahri6 sdelta/broyden/constant 120 1.5 2 3 4 6 12 12:4
+tune Tahri6 it/broyden/constant 120 3 6 12
+tune Tahri6 points/broyden/constant 120 3 6 12
+tune Tahri6 it/broyden/desired 120 6
+for g in 1 2 3 4; do  # the 1.5x box of tahri6 (no pp error): base_gain and error_scale
+  $V/vsgym evaluate --env vsgym/ResidualServoTahri6-v0 --controller zero --episodes 50 --seed 0 \
+    --env-kwargs base=it base_interaction=broyden base_depth=constant error_scale=1.5 base_gain=$g \
+    --json $OUT/select/Tahri6-x1.5-it-broyden-constant-g$g.json
+done
+P="$V/python benchmarks/paired_heldout.py"  # --recorded: the residuals' shipped test outcomes
+$P --recorded docs/residual-stable-ppo-runs.json:malis7-pp120-kl --baseline points/broyden/constant@12 \
+  --json $OUT/paired-malis7-pp120-broyden.json
+$P --recorded docs/residual-stable-ppo-runs.json:tahri6-pp120-kl --baseline sdelta/broyden/constant@4 \
+  --json $OUT/paired-tahri6-pp120-broyden.json
+$P --recorded docs/residual-tuned-runs.json:malis7-pp40-g8 --baseline points/broyden/constant@12 \
+  --json $OUT/paired-malis7-pp40-broyden.json
+$P --recorded docs/residual-tuned-runs.json:tahri6-x1.5-tuned --baseline it/broyden/constant@2 \
+  --json $OUT/paired-tahri6-x1.5-broyden.json
+failures "Malis7 points/broyden/constant@12 120" "Tahri6 sdelta/broyden/constant@4 120" \
+  "Malis7 points/broyden/constant@12 40"
+# residual PPO on the broyden law of the +-120 px boxes (the stabler recipe), paired with it
+# and the constant-gain base; the +-160 px maps with the broyden law among the tuned variants
+tuned_residual Malis7 points/broyden 12 120 \
+  points/current/constant,points/mean/constant,sdelta/current/constant,it/desired/constant,points/broyden/constant \
+  6,12,24,24:12,32:8 -kl "--set learning_rate=3e-4 --set target_kl=0.02" points/current/constant@24
+tuned_residual Tahri6 sdelta/broyden 4 120 \
+  sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant,sdelta/broyden/constant \
+  3,4,6,12,12:3,12:4 -kl "--set learning_rate=3e-4 --set target_kl=0.02" sdelta/current/constant@6

@@ -28,9 +28,9 @@ from vsgym._types import FloatArray
 __all__ = ["BROYDEN_RATE", "BroydenCorrection"]
 
 BROYDEN_RATE = 0.5
-"""The rate of the correction by default. On malis7's +-120 px principal-point box the
-training seeds gave the same success for 0.3, 0.5 and 1 (all 50 episodes), 0.1 one
-fewer."""
+"""The rate of the correction by default. On malis7's +-120 px principal-point box (the
+point law, gains 8 and 24, training seeds 0-49) rates 0.3, 0.5 and 1 all succeeded in the
+50 episodes, 0.1 in 50 and 49."""
 
 MIN_DISPLACEMENT = 1e-9
 """A step whose displacement (m and rad) is shorter than this carries no information

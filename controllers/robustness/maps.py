@@ -315,7 +315,7 @@ def robustness_map(
         raise ValueError(
             f"variant {variant.name!r}: the on-line correction runs in the envs' episodes "
             "(vsgym study robustness-learned), not in this map's free-camera loop; use "
-            "empirical=False for its eig(Q) (the current law's, where it starts)"
+            "empirical=False (--no-empirical) for its eig(Q), the current law's where it starts"
         )
     make = feature_factory(features if variant is None else variant.features, target)
     if not isinstance(x, ErrorAxis) or not isinstance(y, ErrorAxis):

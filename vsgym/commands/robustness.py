@@ -54,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=_controller,
         default="invariant",
         help=f"a feature set ({', '.join(FEATURE_SETS)}) or an analytic variant "
-        f"FEATURES/INTERACTION/DEPTH (interaction current, desired or mean; depth "
+        f"FEATURES/INTERACTION/DEPTH (interaction current, desired or mean, or broyden "
+        f"with --no-empirical; depth "
         f"{', '.join(VARIANT_DEPTHS)}), e.g. points/current/constant: eig(Q) and "
         f"Bauer-Fike with its depths at the goal, the loop with its L_hat and depths. A "
         f"bare name is NAME/current/{BARE_DEPTH} (at the goal the same Q as estimated)",
