@@ -317,3 +317,14 @@ tuned_residual Malis7 points/broyden 12 120 \
 tuned_residual Tahri6 sdelta/broyden 4 120 \
   sdelta/current/constant,points/current/constant,it/current/constant,it/desired/constant,sdelta/broyden/constant \
   3,4,6,12,12:3,12:4 -kl "--set learning_rate=3e-4 --set target_kl=0.02" sdelta/current/constant@6
+# the same residuals on a map twice the training box in pp (+-240 px), 8 variants
+wide_map() {  # TARGET FEATURES GAIN VARIANTS GAINS
+  local run=$1-$2-broyden-g$3-pp120 tp="base=$2 base_interaction=broyden base_depth=constant base_gain=$3"
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo$1-v0 --policies analytic,residual \
+    --residual-model "$(models $run-kl)" --controller $2/broyden/constant@$3 --variants $4 --gains $5 \
+    --select-episodes 50 --depth-imbalance 0.25 --x pp:-240:240 --y focal:-0.6:0.6 --grid 5 \
+    --episodes-per-cell 10 --workers 2 --json $OUT/maps/$run-wide.json --out $OUT/maps/$run-wide \
+    --env-kwargs $tp pp_error=120 $G
+}
+wide_map Tahri6 sdelta 4 sdelta/current/constant,sdelta/broyden/constant 3,4,6,12:3
+wide_map Malis7 points 12 points/current/constant,points/broyden/constant 6,12,24,24:12
