@@ -142,6 +142,10 @@ $V/vsgym study robustness-learned $T6 --policies analytic,residual \
   --residual-model "$(models tahri6-it-constant-gain50)" --controller it/current/constant \
   --depth-imbalance 0.25 --env-kwargs $G --x focal:-0.6:0.6 --y depthdist:-0.4:0.4 --grid 5 \
   --episodes-per-cell 10 --workers 2 --json $OUT/maps/tahri6-gain50.json --out $OUT/maps/tahri6-gain50
+$V/vsgym study robustness-learned $T6 --policies analytic,rl --rl-model "$(models tahri6-rl-gain50)" \
+  --controller it/current/constant --depth-imbalance 0.25 --env-kwargs $G --x focal:-0.6:0.6 \
+  --y depthdist:-0.4:0.4 --grid 5 --episodes-per-cell 10 --workers 2 \
+  --json $OUT/maps/tahri6-rl-gain50.json --out $OUT/maps/tahri6-rl-gain50  # added 22 Dec, fourth session
 
 # Where eig(Q) of the best bases is unstable at all (the analytic map, the study's camera,
 # F = 800 px): nowhere over focal -95..+300 % x depthdist +-95 % or pp +-200 px x depth
