@@ -230,3 +230,18 @@ TRUE_SYSTEM_ENV_IDS: tuple[str, ...] = (RESIDUAL_TAHRI6_ID, RESIDUAL_MALIS7_ID)
 """The residual ids with a varying true system (``vsgym study robustness-learned`` takes
 them)."""
 ENV_IDS += TRUE_SYSTEM_ENV_IDS
+RESIDUAL_MALIS7_BROYDEN_ID = _register_variant(
+    "vsgym/ResidualServoMalis7Broyden-v0",
+    RESIDUAL_MALIS7_ID,
+    base="points",
+    base_interaction="broyden",
+    base_depth="constant",
+    base_gain=12,
+    pp_error=120,
+    error_gain=50,
+    failure_penalty=40,
+)
+"""``vsgym/ResidualServoMalis7-v0`` on the broyden law (``points/broyden/constant@12``)
+with principal-point errors up to +-120 px, the error x 50 observed and a failure penalty
+of 40: the env of ``training/models/residual-malis7-broyden-ppo.zip``."""
+MODEL_ENV_IDS += (RESIDUAL_MALIS7_BROYDEN_ID,)

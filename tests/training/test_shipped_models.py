@@ -19,7 +19,8 @@ MODELS = sorted((ROOT / "training" / "models").glob("*.zip")) + sorted(
     (ROOT / "envs" / "models").glob("*.zip")
 )
 # the first held-out evaluation episode (seed EVAL_SEED) succeeded in the run's record
-SUCCEEDS = {"residual-points-ppo", "zoom_agent", "pinhole-ppo", "fisheye-ppo", "zoom-ppo"}
+SUCCEEDS = {"residual-points-ppo", "zoom_agent", "pinhole-ppo", "fisheye-ppo", "zoom-ppo",
+            "residual-malis7-broyden-ppo"}  # fmt: skip
 
 
 def test_every_model_folder_is_covered():

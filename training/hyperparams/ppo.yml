@@ -123,6 +123,13 @@ vsgym/ResidualServoTahri6-v0: &residual_plant
 vsgym/ResidualServoMalis7-v0:
   <<: *residual_plant
 
+# the residual on malis7's broyden law (training/models/residual-malis7-broyden-ppo.json):
+# SB3's learning rate and a KL limit, which kept these runs' updates stable
+vsgym/ResidualServoMalis7Broyden-v0:
+  <<: *residual_plant
+  learning_rate: 3.0e-4
+  target_kl: 0.02
+
 # pure RL on the residual env (training/models/rl-ppo.json)
 vsgym/ResidualServoNoBase-v0:
   <<: *default
