@@ -25,7 +25,7 @@ import numpy as np
 from vsgym._checks import finite_scalar, float_array
 from vsgym._types import FloatArray
 
-__all__ = ["BROYDEN_RATE", "BroydenCorrection"]
+__all__ = ["BROYDEN_RATE", "BroydenCorrection", "model_interaction"]
 
 BROYDEN_RATE = 0.5
 """The rate of the correction by default. On malis7's +-120 px principal-point box (the
@@ -35,6 +35,11 @@ point law, gains 8 and 24, training seeds 0-49) rates 0.3, 0.5 and 1 all succeed
 MIN_DISPLACEMENT = 1e-9
 """A step whose displacement (m and rad) is shorter than this carries no information
 (a lost point's zero action): no update."""
+
+
+def model_interaction(interaction: str) -> str:
+    """The ``IBVS`` interaction a law's L_hat is computed with: "broyden" corrects "current"."""
+    return "current" if interaction == "broyden" else interaction
 
 
 class BroydenCorrection:

@@ -62,6 +62,7 @@ from vsgym._checks import choice, float_array
 from vsgym._types import FloatArray, Pose
 from vsgym.cameras import Camera
 from vsgym.controllers import FEATURE_SETS, make_features
+from vsgym.controllers.broyden import model_interaction
 from vsgym.controllers.ibvs import IBVS, INTERACTION_MODES, AdaptiveGain, as_gain, gain_json
 from vsgym.controllers.invariant import MIN_POINTS_6DOF
 from vsgym.geometry import invert, pose_from_rotvec, transform_points
@@ -141,7 +142,7 @@ class Variant:
     @property
     def model_interaction(self) -> str:
         """The ``IBVS`` interaction of the model law: "broyden" starts as "current"."""
-        return "current" if self.interaction == "broyden" else self.interaction
+        return model_interaction(self.interaction)
 
     @property
     def local_class(self) -> tuple[str, str]:

@@ -21,12 +21,12 @@ from vsgym.cameras import ZoomLens
 from vsgym.controllers import (
     FEATURE_SETS,
     IBVS,
-    INTERACTION_MODES,
     AdaptiveGain,
     as_gain,
     make_features,
 )
-from vsgym.controllers.broyden import BROYDEN_RATE, BroydenCorrection
+from vsgym.controllers.broyden import BROYDEN_RATE, BroydenCorrection, model_interaction
+from vsgym.controllers.variants import VARIANT_INTERACTIONS
 from vsgym.envs.layout import pixels_from_scaled
 from vsgym.envs.task import EpisodeModel
 from vsgym.envs.zoom_control import (
@@ -57,7 +57,7 @@ __all__ = [
 CONTROLLERS: tuple[str, ...] = tuple(FEATURE_SETS)
 """Names of the analytic controllers: one per feature set of ``vsgym.controllers``."""
 
-POLICY_INTERACTIONS: tuple[str, ...] = (*INTERACTION_MODES, "broyden")
+POLICY_INTERACTIONS: tuple[str, ...] = VARIANT_INTERACTIONS
 """L_hat of an analytic policy: the controllers' modes, or "broyden" (current, corrected
 on line from the motion it produced: ``vsgym.controllers.broyden``)."""
 POLICY_DEPTH_MODES: tuple[str, ...] = ("estimated", "constant", "desired")
@@ -151,7 +151,7 @@ class AnalyticPolicy:
             model.uv_star,
             model.depth_star,
             gain=self.gain,
-            interaction="current" if self._broyden is not None else self.interaction,
+            interaction=model_interaction(self.interaction),
             depth=self.depth,
         )
 

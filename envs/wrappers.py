@@ -81,6 +81,8 @@ class ResidualAction(gym.Wrapper):
         self.residual_scale = finite_scalar("residual_scale", residual_scale, positive=True)
         self.error_gain = finite_scalar("error_gain", error_gain, nonneg=True)
         self._policy = policy
+        # a base that learns from the motion (the "broyden" law) is told the applied action
+        self._tell_applied = getattr(policy, "applied", None)
         servo = env.unwrapped
         n, act = servo.n_points, env.action_space
         self._servo_layout = servo.layout
@@ -139,9 +141,8 @@ class ResidualAction(gym.Wrapper):
     def step(self, action):
         """Apply the base action plus ``residual_scale`` times the correction."""
         applied = residual_applied(action, self._base_action, self.residual_scale)
-        tell = getattr(self._policy, "applied", None)
-        if tell is not None:  # a base that learns from the motion (the "broyden" law)
-            tell(applied)
+        if self._tell_applied is not None:
+            self._tell_applied(applied)
         servo_obs, reward, term, trunc, info = self.env.step(applied)
         self._applied = applied
         obs = self._observation(servo_obs)
