@@ -332,3 +332,23 @@ wide_map() {  # TARGET FEATURES GAIN VARIANTS GAINS
 }
 wide_map Tahri6 sdelta 4 sdelta/current/constant,sdelta/broyden/constant 3,4,6,12:3
 wide_map Malis7 points 12 points/current/constant,points/broyden/constant 6,12,24,24:12
+
+# 22 Dec 2026, fifth session: tahri6 on a +-240 px box, where the law leaves room (94 % of
+# the training seeds) and eig(Q) is unstable for pp <= -200 px; the law tuned on training
+# seeds (12 settings), residual PPO on the chosen @4 (3 seeds), paired, maps +-320 / +-480 px
+tune Tahri6 sdelta/broyden/constant 240 1.5 2 3 4 6 12:4
+tune Tahri6 it/broyden/constant 240 3 6 12
+tune Tahri6 points/broyden/constant 240 3 6 12
+run=Tahri6-sdelta-broyden-g4-pp240-kl
+tp="base=sdelta base_interaction=broyden base_depth=constant base_gain=4 pp_error=240 $G"
+for seed in 0 1 2; do echo "$T6 --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
+  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON --set learning_rate=3e-4 --set target_kl=0.02 || true"
+$V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
+for half in 320 480; do
+  $V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models $run)" \
+    --controller sdelta/broyden/constant@4 \
+    --variants sdelta/current/constant,points/current/constant,it/current/constant,sdelta/broyden/constant \
+    --gains 2,3,4,6 --select-episodes 50 --depth-imbalance 0.25 --x pp:-$half:$half --y focal:-0.6:0.6 \
+    --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
+    --json $OUT/maps/$run-$half.json --out $OUT/maps/$run-$half
+done
