@@ -352,3 +352,22 @@ for half in 320 480; do
     --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
     --json $OUT/maps/$run-$half.json --out $OUT/maps/$run-$half
 done
+# the eig(Q)-unstable share of the (u0, v0) training square (zero focal error, 25 x 25 cells)
+$V/python - <<'PY'
+import numpy as np
+from vsgym.controllers.robustness import closed_loop_matrix, feature_factory, goal_image, stability_margin
+from vsgym.controllers.variants import goal_depths
+from vsgym.envs.servo_env import env_parts
+from vsgym.errors import ModelError
+sensor, task = env_parts("vsgym/ResidualServoTahri6-v0", base="sdelta", base_depth="constant")
+camera, target = sensor.camera(), task.target
+uv, depth, _ = goal_image(camera, target, None)
+features = feature_factory("sdelta", target)
+grid = np.linspace(-240, 240, 25)
+unstable = [
+    stability_margin(closed_loop_matrix(features(e.nominal_camera(camera)), camera, uv, depth,
+                                        goal_depths("constant", e.nominal_depths(depth)[None])))[0] <= 0
+    for e in (ModelError(pp=(float(u), float(v))) for u in grid for v in grid)
+]
+print(f"eig(Q) unstable in {np.mean(unstable):.1%} of the +-240 px (u0, v0) square")
+PY
