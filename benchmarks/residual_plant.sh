@@ -371,3 +371,28 @@ unstable = [
 ]
 print(f"eig(Q) unstable in {np.mean(unstable):.1%} of the +-240 px (u0, v0) square")
 PY
+# the seed-0 residual's actions at pp = (-240, -240) px: saturated or not (20 test seeds)
+$V/python - <<'PY'
+import numpy as np, gymnasium as gym
+from stable_baselines3 import PPO
+import vsgym.envs  # noqa
+kw = dict(base="sdelta", base_interaction="broyden", base_depth="constant", base_gain=4, pp_error=240, error_gain=50, failure_penalty=40)
+env = gym.make("vsgym/ResidualServoTahri6-v0", **kw)
+from pathlib import Path
+run = next(r for r in Path("runs/i13/Tahri6-sdelta-broyden-g4-pp240-kl/ppo").iterdir()
+           if "--seed 0 " in (r / "command.txt").read_text())  # the folders follow the start order
+model = PPO.load(run / "best_model.zip", device="cpu")
+for opts, label in ((None, "drawn"), ({"errors": {"pp": (-240.0, -240.0)}}, "pp=(-240,-240)")):
+    acts, succ = [], []
+    for s in range(20000, 20020):
+        obs, info = env.reset(seed=s, options=opts)
+        done = False
+        while not done:
+            a, _ = model.predict(obs, deterministic=True)
+            acts.append(a)
+            obs, r, te, tr, info = env.step(a)
+            done = te or tr
+        succ.append(info["is_success"])
+    A = np.abs(np.array(acts))
+    print(label, "success", np.mean(succ), "mean |a|", A.mean().round(3), "saturated (>0.99)", (A > 0.99).mean().round(3), "p95", np.percentile(A, 95).round(3))
+PY
