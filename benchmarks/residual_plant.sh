@@ -352,7 +352,7 @@ for half in 320 480; do
     --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
     --json $OUT/maps/$run-$half.json --out $OUT/maps/$run-$half
 done
-# the eig(Q)-unstable share of the (u0, v0) training square (zero focal error, 25 x 25 cells)
+# the eig(Q)-unstable share of the (u0, v0) training squares (zero focal error, 25 x 25 cells)
 $V/python - <<'PY'
 import numpy as np
 from vsgym.controllers.robustness import closed_loop_matrix, feature_factory, goal_image, stability_margin
@@ -363,13 +363,14 @@ sensor, task = env_parts("vsgym/ResidualServoTahri6-v0", base="sdelta", base_dep
 camera, target = sensor.camera(), task.target
 uv, depth, _ = goal_image(camera, target, None)
 features = feature_factory("sdelta", target)
-grid = np.linspace(-240, 240, 25)
-unstable = [
-    stability_margin(closed_loop_matrix(features(e.nominal_camera(camera)), camera, uv, depth,
-                                        goal_depths("constant", e.nominal_depths(depth)[None])))[0] <= 0
-    for e in (ModelError(pp=(float(u), float(v))) for u in grid for v in grid)
-]
-print(f"eig(Q) unstable in {np.mean(unstable):.1%} of the +-240 px (u0, v0) square")
+for half in (240, 360):
+    grid = np.linspace(-half, half, 25)
+    unstable = [
+        stability_margin(closed_loop_matrix(features(e.nominal_camera(camera)), camera, uv, depth,
+                                            goal_depths("constant", e.nominal_depths(depth)[None])))[0] <= 0
+        for e in (ModelError(pp=(float(u), float(v))) for u in grid for v in grid)
+    ]
+    print(f"eig(Q) unstable in {np.mean(unstable):.1%} of the +-{half} px (u0, v0) square")
 PY
 # the seed-0 residual's actions at pp = (-240, -240) px: saturated or not (20 test seeds)
 $V/python - <<'PY'
@@ -396,3 +397,18 @@ for opts, label in ((None, "drawn"), ({"errors": {"pp": (-240.0, -240.0)}}, "pp=
     A = np.abs(np.array(acts))
     print(label, "success", np.mean(succ), "mean |a|", A.mean().round(3), "saturated (>0.99)", (A > 0.99).mean().round(3), "p95", np.percentile(A, 95).round(3))
 PY
+# the same on a +-360 px box (12.6 % of its square eig-unstable): the law tuned, the chosen @2
+tune Tahri6 sdelta/broyden/constant 360 1.5 2 3 4 6 12:4
+tune Tahri6 it/broyden/constant 360 3
+tune Tahri6 points/broyden/constant 360 3
+run=Tahri6-sdelta-broyden-g2-pp360-kl
+tp="base=sdelta base_interaction=broyden base_depth=constant base_gain=2 pp_error=360 $G"
+for seed in 0 1 2; do echo "$T6 --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
+  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON --set learning_rate=3e-4 --set target_kl=0.02 || true"
+$V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
+$V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models $run)" \
+  --controller sdelta/broyden/constant@2 \
+  --variants sdelta/current/constant,points/current/constant,it/current/constant,sdelta/broyden/constant \
+  --gains 1.5,2,3,4 --select-episodes 50 --depth-imbalance 0.25 --x pp:-480:480 --y focal:-0.6:0.6 \
+  --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
+  --json $OUT/maps/$run-480.json --out $OUT/maps/$run-480
