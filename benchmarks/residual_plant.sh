@@ -412,3 +412,19 @@ $V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-mo
   --gains 1.5,2,3,4 --select-episodes 50 --depth-imbalance 0.25 --x pp:-480:480 --y focal:-0.6:0.6 \
   --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
   --json $OUT/maps/$run-480.json --out $OUT/maps/$run-480
+# the goal's maps again on fresh episodes: seeds 30000-30009 (malis7 +-160 px), then 30 per
+# cell from seed 40000 (malis7 +-160 / +-240 px; tahri6 +-160 px for the +-120 px box, +-320
+# px for the +-240 px box), with the broyden law at two gains as the variants
+fresh_map() {  # RUN FEATURES GAIN PP HALF GAINS SEED EPISODES NAME
+  local t=${1%%-*} tp="base=$2 base_interaction=broyden base_depth=constant base_gain=$3 pp_error=$4 $G"
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
+    --residual-model "$(models $1)" --controller $2/broyden/constant@$3 \
+    --variants $2/broyden/constant --gains $6 --select-episodes 50 --depth-imbalance 0.25 \
+    --x pp:-$5:$5 --y focal:-0.6:0.6 --grid 5 --episodes-per-cell $8 --seed $7 --workers 2 \
+    --env-kwargs $tp --json $OUT/maps/$9.json --out $OUT/maps/$9
+}
+fresh_map Malis7-points-broyden-g12-pp120-kl points 12 120 160 6,12 30000 10 malis7-pp120-broyden-seed30000
+fresh_map Malis7-points-broyden-g12-pp120-kl points 12 120 160 6,12 40000 30 malis7-pp120-broyden-e30
+fresh_map Malis7-points-broyden-g12-pp120-kl points 12 120 240 6,12 40000 30 malis7-pp120-broyden-wide-e30
+fresh_map Tahri6-sdelta-broyden-g4-pp120-kl sdelta 4 120 160 3,4 40000 30 tahri6-pp120-broyden-e30
+fresh_map Tahri6-sdelta-broyden-g4-pp240-kl sdelta 4 240 320 3,4 40000 30 tahri6-pp240-broyden-320-e30

@@ -95,7 +95,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "depth, their mean, is blind to it)",
     )
     p.add_argument("--grid", type=int, default=9, help="cells per axis")
-    p.add_argument("--episodes-per-cell", type=int, default=20)
+    p.add_argument(
+        "--episodes-per-cell",
+        type=int,
+        default=20,
+        help="episodes of each policy in each cell; every cell runs the same seeds, so one "
+        "hard start weighs on all cells at once: a region that carries a claim needs 30 or "
+        "more, and a second --seed to show it replicates",
+    )
     p.add_argument(
         "--seed",
         type=int,
