@@ -428,3 +428,8 @@ fresh_map Malis7-points-broyden-g12-pp120-kl points 12 120 160 6,12 40000 30 mal
 fresh_map Malis7-points-broyden-g12-pp120-kl points 12 120 240 6,12 40000 30 malis7-pp120-broyden-wide-e30
 fresh_map Tahri6-sdelta-broyden-g4-pp120-kl sdelta 4 120 160 3,4 40000 30 tahri6-pp120-broyden-e30
 fresh_map Tahri6-sdelta-broyden-g4-pp240-kl sdelta 4 240 320 3,4 40000 30 tahri6-pp240-broyden-320-e30
+# the shipped square residual out of its box (1.5x), 30 fresh episodes per cell
+$V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic,residual \
+  --controller points/current/constant --env-kwargs error_scale=1.5 --x focal:-0.9:0.9 \
+  --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 30 --seed 40000 --workers 2 \
+  --json $OUT/maps/square-ood-e30.json --out $OUT/maps/square-ood-e30
