@@ -374,12 +374,14 @@ for half in (240, 360):
 PY
 # the seed-0 residual's actions at pp = (-240, -240) px: saturated or not (20 test seeds)
 $V/python - <<'PY'
-import numpy as np, gymnasium as gym
-from stable_baselines3 import PPO
-import vsgym.envs  # noqa
-kw = dict(base="sdelta", base_interaction="broyden", base_depth="constant", base_gain=4, pp_error=240, error_gain=50, failure_penalty=40)
-env = gym.make("vsgym/ResidualServoTahri6-v0", **kw)
 from pathlib import Path
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import PPO
+import vsgym.envs  # noqa: F401
+kw = dict(base="sdelta", base_interaction="broyden", base_depth="constant", base_gain=4,
+          pp_error=240, error_gain=50, failure_penalty=40)
+env = gym.make("vsgym/ResidualServoTahri6-v0", **kw)
 run = next(r for r in Path("runs/i13/Tahri6-sdelta-broyden-g4-pp240-kl/ppo").iterdir()
            if "--seed 0 " in (r / "command.txt").read_text())  # the folders follow the start order
 model = PPO.load(run / "best_model.zip", device="cpu")
@@ -395,7 +397,8 @@ for opts, label in ((None, "drawn"), ({"errors": {"pp": (-240.0, -240.0)}}, "pp=
             done = te or tr
         succ.append(info["is_success"])
     A = np.abs(np.array(acts))
-    print(label, "success", np.mean(succ), "mean |a|", A.mean().round(3), "saturated (>0.99)", (A > 0.99).mean().round(3), "p95", np.percentile(A, 95).round(3))
+    print(label, "success", np.mean(succ), "mean |a|", A.mean().round(3),
+          "saturated (>0.99)", (A > 0.99).mean().round(3), "p95", np.percentile(A, 95).round(3))
 PY
 # the same on a +-360 px box (12.6 % of its square eig-unstable): the law tuned, the chosen @2
 tune Tahri6 sdelta/broyden/constant 360 1.5 2 3 4 6 12:4
