@@ -339,19 +339,24 @@ wide_map Malis7 points 12 points/current/constant,points/broyden/constant 6,12,2
 tune Tahri6 sdelta/broyden/constant 240 1.5 2 3 4 6 12:4
 tune Tahri6 it/broyden/constant 240 3 6 12
 tune Tahri6 points/broyden/constant 240 3 6 12
-run=Tahri6-sdelta-broyden-g4-pp240-kl
-tp="base=sdelta base_interaction=broyden base_depth=constant base_gain=4 pp_error=240 $G"
-for seed in 0 1 2; do echo "$T6 --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
-  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON --set learning_rate=3e-4 --set target_kl=0.02 || true"
-$V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
-for half in 320 480; do
-  $V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models $run)" \
-    --controller sdelta/broyden/constant@4 \
-    --variants sdelta/current/constant,points/current/constant,it/current/constant,sdelta/broyden/constant \
-    --gains 2,3,4,6 --select-episodes 50 --depth-imbalance 0.25 --x pp:-$half:$half --y focal:-0.6:0.6 \
-    --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
-    --json $OUT/maps/$run-$half.json --out $OUT/maps/$run-$half
-done
+box_residual() {  # GAIN PP GAINS HALF...: residual PPO on tahri6's law@GAIN of the +-PP px
+  # box (3 seeds), paired on the test seeds, maps +-HALF px with the variants at GAINS
+  local g=$1 pp=$2 gains=$3; shift 3
+  local run=Tahri6-sdelta-broyden-g$g-pp$pp-kl
+  local tp="base=sdelta base_interaction=broyden base_depth=constant base_gain=$g pp_error=$pp $G"
+  for seed in 0 1 2; do echo "$T6 --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
+    | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON --set learning_rate=3e-4 --set target_kl=0.02 || true"
+  $V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
+  for half in "$@"; do
+    $V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models $run)" \
+      --controller sdelta/broyden/constant@$g \
+      --variants sdelta/current/constant,points/current/constant,it/current/constant,sdelta/broyden/constant \
+      --gains $gains --select-episodes 50 --depth-imbalance 0.25 --x pp:-$half:$half --y focal:-0.6:0.6 \
+      --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
+      --json $OUT/maps/$run-$half.json --out $OUT/maps/$run-$half
+  done
+}
+box_residual 4 240 2,3,4,6 320 480
 # the eig(Q)-unstable share of the (u0, v0) training squares (zero focal error, 25 x 25 cells)
 $V/python - <<'PY'
 import numpy as np
@@ -404,17 +409,7 @@ PY
 tune Tahri6 sdelta/broyden/constant 360 1.5 2 3 4 6 12:4
 tune Tahri6 it/broyden/constant 360 3
 tune Tahri6 points/broyden/constant 360 3
-run=Tahri6-sdelta-broyden-g2-pp360-kl
-tp="base=sdelta base_interaction=broyden base_depth=constant base_gain=2 pp_error=360 $G"
-for seed in 0 1 2; do echo "$T6 --env-kwargs $tp --seed $seed --log-folder $OUT/$run"; done \
-  | xargs -P 3 -I{} sh -c "timeout 1790 nice $V/vsgym train {} $COMMON --set learning_rate=3e-4 --set target_kl=0.02 || true"
-$V/python benchmarks/paired_heldout.py $OUT/$run/ppo/* --json $OUT/paired-$run.json
-$V/vsgym study robustness-learned $T6 --policies analytic,residual --residual-model "$(models $run)" \
-  --controller sdelta/broyden/constant@2 \
-  --variants sdelta/current/constant,points/current/constant,it/current/constant,sdelta/broyden/constant \
-  --gains 1.5,2,3,4 --select-episodes 50 --depth-imbalance 0.25 --x pp:-480:480 --y focal:-0.6:0.6 \
-  --grid 5 --episodes-per-cell 10 --env-kwargs $tp --workers 2 \
-  --json $OUT/maps/$run-480.json --out $OUT/maps/$run-480
+box_residual 2 360 1.5,2,3,4 480
 # the goal's maps again on fresh episodes: seeds 30000-30009 (malis7 +-160 px), then 30 per
 # cell from seed 40000 (malis7 +-160 / +-240 px; tahri6 +-160 px for the +-120 px box, +-320
 # px for the +-240 px box), with the broyden law at two gains as the variants
