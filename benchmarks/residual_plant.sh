@@ -431,3 +431,83 @@ $V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analyt
   --controller points/current/constant --env-kwargs error_scale=1.5 --x focal:-0.9:0.9 \
   --y depthdist:-0.6:0.6 --grid 5 --episodes-per-cell 30 --seed 40000 --workers 2 \
   --json $OUT/maps/square-ood-e30.json --out $OUT/maps/square-ood-e30
+
+# 22 Dec 2026, sixth session: the region table's maps (above: 10 episodes, seeds 20000-20009
+# in every cell) again with 30 fresh episodes per cell (seed 40000), in and out of the box
+# (1-8 min per map beside up to six training jobs). The tahri6 residuals with the error x50
+# observed retrained to their chosen 100k checkpoint (the same validation and test outcomes,
+# 0.99 / 0.93 / 0.98), malis7's on its best base (new models: 0.99 / 1.0 / 1.0), the 1.5x-box
+# residuals (the same test outcomes); pure RL: the fourth session's models.
+E30="--grid 5 --episodes-per-cell 30 --seed 40000 --workers 2"
+declare -A AXES=([box]="--x focal:-0.6:0.6 --y depthdist:-0.4:0.4"
+                 [ood]="--x focal:-0.9:0.9 --y depthdist:-0.6:0.6")
+declare -A SCALE=([box]="" [ood]="error_scale=1.5")
+for box in box ood; do
+  extra="--env-kwargs ${SCALE[$box]} ${AXES[$box]} $E30 --variants $VARIANTS --select-episodes 50"
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic,residual \
+    --controller points/current/constant $extra \
+    --json $OUT/maps/square-$box-variants-e30.json --out $OUT/maps/square-$box-variants-e30
+  for tb in "Tahri6 it/current/constant" "Malis7 points/current/constant"; do
+    read -r t base <<< "$tb"
+    $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic \
+      --controller $base --depth-imbalance 0.25 $extra \
+      --json $OUT/maps/${t,,}-$box-variants-e30.json
+  done
+done
+$V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@2 \
+  --depth-imbalance 0.25 ${AXES[box]} $E30 --json $OUT/maps/tahri6-box-it2-e30.json
+$V/vsgym study robustness-learned $T6 --policies analytic --controller it/current/constant@4 \
+  --depth-imbalance 0.25 --env-kwargs error_scale=1.5 ${AXES[ood]} $E30 \
+  --json $OUT/maps/tahri6-ood-it4-e30.json
+for seed in 0 1 2; do
+  echo "$T6 --env-kwargs base=it base_interaction=current base_depth=constant $G" \
+    "--timesteps 100000 --seed $seed --log-folder $OUT/tahri6-it-constant-gain50-100k"
+  echo "$M7 --env-kwargs base=points base_interaction=current base_depth=constant" \
+    "--seed $seed --log-folder $OUT/malis7-points-constant-e30"
+done | xargs -P 3 -I{} sh -c "nice $V/vsgym train {} $COMMON"
+for run in "Tahri6 tahri6-it-constant-gain50-100k it/current/constant $G" \
+           "Malis7 malis7-points-constant-e30 points/current/constant"; do
+  read -r t folder base kw <<< "$run"
+  for box in box ood; do
+    $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
+      --residual-model "$(models $folder)" --controller $base --depth-imbalance 0.25 \
+      --env-kwargs $kw ${SCALE[$box]} ${AXES[$box]} $E30 \
+      --json $OUT/maps/${t,,}-$box-residual-e30.json --out $OUT/maps/${t,,}-$box-residual-e30
+  done
+done
+# the in-box residuals on the 1.5x test draws
+for tb in "Tahri6 tahri6-it-constant-gain50-100k it $G" \
+          "Malis7 malis7-points-constant-e30 points"; do
+  read -r t folder f kw <<< "$tb"
+  for run in $OUT/$folder/ppo/*; do
+    $V/vsgym evaluate --env vsgym/ResidualServo$t-v0 --controller model --episodes 100 \
+      --seed 20000 --model $run/best_model.zip --json $run/ood_evaluation.json \
+      --env-kwargs base=$f base_interaction=current base_depth=constant error_scale=1.5 $kw
+  done
+done
+# the residuals trained on the 1.5x box (the 21 Dec commands above, three jobs at a time) and
+# their 1.5x maps on 30 fresh episodes per cell
+for seed in 0 1 2; do
+  echo "$T6 --env-kwargs $X15 $G --seed $seed --log-folder $OUT/tahri6-x1.5-e30"
+  echo "$M7 --env-kwargs $M15 --seed $seed --log-folder $OUT/malis7-x1.5-e30"
+done | xargs -P 3 -I{} sh -c "nice $V/vsgym train {} $COMMON"
+for tb in "Tahri6 tahri6-x1.5-e30 it" "Malis7 malis7-x1.5-e30 points"; do
+  read -r t folder f <<< "$tb"
+  $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic,residual \
+    --residual-model "$(models $folder)" --controller $f/current/constant --depth-imbalance 0.25 \
+    --env-kwargs base=$f base_interaction=current base_depth=constant error_scale=1.5 $G \
+    ${AXES[ood]} $E30 --json $OUT/maps/${t,,}-x1.5-gain50-e30.json
+done
+$V/vsgym study robustness-learned $T6 --policies analytic,rl \
+  --rl-model "$(models tahri6-rl-gain50)" --controller it/current/constant --depth-imbalance 0.25 \
+  --env-kwargs $G ${AXES[box]} $E30 \
+  --json $OUT/maps/tahri6-box-rl-e30.json
+$V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic,rl \
+  --controller points/current/constant ${AXES[box]} $E30 --json $OUT/maps/square-box-rl-e30.json
+M=$OUT/maps
+$V/python benchmarks/region_table.py "square=$M/square-box-variants-e30.json+$M/square-box-rl-e30.json" \
+  "tahri6=$M/tahri6-box-variants-e30.json+$M/tahri6-box-residual-e30.json+$M/tahri6-box-rl-e30.json" \
+  "malis7=$M/malis7-box-variants-e30.json+$M/malis7-box-residual-e30.json" \
+  "square,ood=$M/square-ood-variants-e30.json" \
+  "tahri6,ood=$M/tahri6-ood-variants-e30.json+$M/tahri6-ood-residual-e30.json" \
+  "malis7,ood=$M/malis7-ood-variants-e30.json+$M/malis7-ood-residual-e30.json"
