@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vsgym.training.compare import LEARNED
+
 
 def _cells(success, threshold: float) -> int:
     return int((np.asarray(success) >= threshold).sum())
@@ -45,7 +47,7 @@ def column(doc: dict) -> dict[str, str]:
         )
         out["envelope over the variants"] = str(table["policies"]["envelope"]["cells"])
     seeds = table.get("seeds", {})
-    for kind in ("residual", "rl"):
+    for kind in LEARNED:
         s = seeds.get(kind)
         if s is not None and len(s["models"]) > 1:
             keep = s["contains_reference"][ref]
@@ -90,7 +92,7 @@ def joined_column(docs: list[dict], names: list[str]) -> dict[str, str]:
             raise ValueError(f"{name} differs from the variants' map in {', '.join(other)}")
         if not np.array_equal(doc["success"]["analytic"], best["success"]["best-analytic"]):
             raise ValueError(f"{name}: its base is not the best single variant on these seeds")
-        out.update({k: v for k, v in column(doc).items() if k in ("residual", "rl")})
+        out.update({k: v for k, v in column(doc).items() if k in LEARNED})
     return out
 
 
