@@ -39,7 +39,13 @@ from vsgym._types import Pose
 from vsgym.envs.actuation import TwistAction
 from vsgym.envs.layout import scaled_pixels, servo_layout
 from vsgym.envs.servo_env import ServoEnv, constructor_arguments
-from vsgym.envs.task import MAX_FEATURE_ERROR, servo_reward
+from vsgym.envs.task import (
+    MAX_FEATURE_ERROR,
+    START_TRIES,
+    draw_start_candidates,
+    rewind_start_draws,
+    servo_reward,
+)
 from vsgym.geometry import invert, make_pose, transform_points
 
 __all__ = [
@@ -53,7 +59,6 @@ CONTROL_DT = 8 * (1.0 / 240.0)
 
 # the PyBullet env's arguments that only make sense with PyBullet: allowed at one value
 _FIXED = {"feature_source": "true", "obs_mode": "features", "target_speed": 0.0}
-_START_TRIES = 200  # ServoTask.sample_start's draws
 _SYNC = "sync"  # gym.make_vec's mode for PyBullet sub-envs
 _NOISE_STREAM = 0x6E015E  # entropy added to the seed of the pixel noise's generator
 
@@ -425,15 +430,11 @@ class BatchedServoEnv(gym.vector.VectorEnv):
                     g.random(out=U[row])
                     g.standard_normal(out=Z[row])
                     continue
-                states.append(g.bit_generator.state)
-                uniform, normal = g.random, g.standard_normal
-                for u, z in zip(U[row], Z[row]):
-                    uniform(out=u)
-                    normal(out=z)
+                states.append(draw_start_candidates(g, chunk, (U[row], Z[row]))[0])
             ok, R, p = self._check_starts(U.reshape(-1, 3), Z.reshape(-1, 3))
             ok = ok.reshape(len(pending), chunk)
             first = ok.argmax(axis=1)
-            found = ok.any(axis=1) & (tries[pending] + first < _START_TRIES)
+            found = ok.any(axis=1) & (tries[pending] + first < START_TRIES)
             n_drawn = np.where(found, first + 1, chunk)
             self._draws += (int(found.sum()), int(n_drawn.sum()))
             R, p = R.reshape(len(pending), chunk, 3, 3), p.reshape(len(pending), chunk, 3)
@@ -441,16 +442,12 @@ class BatchedServoEnv(gym.vector.VectorEnv):
                 k = pending[row]
                 out[k] = make_pose(R[row, first[row]], p[row, first[row]])
                 if exact and first[row] < chunk - 1:  # rewind to just after the accepted one
-                    g = rngs[k]
-                    g.bit_generator.state = states[row]
-                    for _ in range(first[row] + 1):
-                        g.random(3)
-                        g.standard_normal(3)
+                    rewind_start_draws(rngs[k], states[row], first[row] + 1)
             tries[pending] += n_drawn
             pending = pending[~found]
-            if len(pending) and tries[pending].min() >= _START_TRIES:
+            if len(pending) and tries[pending].min() >= START_TRIES:
                 raise RuntimeError(
-                    f"no start pose with the target in view in {_START_TRIES} draws "
+                    f"no start pose with the target in view in {START_TRIES} draws "
                     f"({len(pending)} sub-envs; lower difficulty)"
                 )
         return out

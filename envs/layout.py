@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium import spaces
 from PIL import Image
 
-from vsgym._checks import choice, positive_int
+from vsgym._checks import all_true, choice, positive_int
 
 __all__ = [
     "ObservationLayout",
@@ -143,8 +143,12 @@ def servo_layout(n_points: int) -> ObservationLayout:
 
 def scaled_pixels(uv: np.ndarray, visible: np.ndarray, width: int, height: int) -> np.ndarray:
     """Pixels (N, 2) scaled to [-1, 1] over the image (u / W * 2 - 1), 0 where not visible."""
-    size = np.array([width, height], dtype=float)
-    if visible.all():  # the common case: no mask, and no NaN pixel to silence
+    return _scaled_pixels(uv, visible, np.array([width, height], dtype=float))
+
+
+def _scaled_pixels(uv: np.ndarray, visible: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """``scaled_pixels`` with the image size as an array (2,)."""
+    if all_true(visible):  # the common case: no mask, and no NaN pixel to silence
         out = uv / size * 2 - 1
     else:
         with np.errstate(invalid="ignore"):
@@ -198,6 +202,7 @@ class FeatureObservation:
             "dict": spaces.Dict({"features": feat_space, "image": img_space}),
         }[mode]
         self._star = np.zeros(self.layout.size)
+        self._spans = tuple(self.layout.slices()[k] for k in ("uv", "uv_star", "visible", "focal"))
 
     def reset(self, env) -> None:
         """Scale the reference image once per episode."""
@@ -207,16 +212,16 @@ class FeatureObservation:
     def __call__(self, m, env):
         """The observation of a measurement."""
         cam = env.sensor.camera
-        focal = 0.0
+        # the fields written into their slices: ``layout.pack``'s vector, without its checks
+        feats = np.empty(self.layout.size, dtype=np.float32)
+        uv, uv_star, visible, focal = self._spans
+        feats[uv] = _scaled_pixels(m.uv, m.visible, cam._image_size).reshape(-1)
+        feats[uv_star] = self._star
+        feats[visible] = m.visible
+        feats[focal] = 0.0
         if cam.zoom is not None:
             lens = cam.zoom
-            focal = (cam.f - lens.f_min) / (lens.f_max - lens.f_min) * 2 - 1
-        feats = self.layout.pack(
-            uv=scaled_pixels(m.uv, m.visible, cam.width, cam.height),
-            uv_star=self._star,
-            visible=m.visible.astype(float),
-            focal=focal,
-        )
+            feats[focal] = (cam.f - lens.f_min) / (lens.f_max - lens.f_min) * 2 - 1
         if self.mode == "features":
             return feats
         image = m.image if self.image_size is None else resized_image(m.image, self.image_size)

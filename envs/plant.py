@@ -18,7 +18,8 @@ before this module existed, bit for bit.
 Rebuilding the target's PyBullet bodies costs about 6 ms and 120 kB that PyBullet
 never frees (measured): an env that renders nothing (true or raster features, feature
 observations, no ``render_mode``) moves only the points its features project, and its
-bodies only when an image is asked for (``sync_bodies``: a video, ``ServoEnv.view``).
+bodies only when an image is asked for (its world's ``lazy_target``: a video,
+``ServoEnv.view``).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ class TrueSystemVariation:
     Args:
         ranges: the half-ranges (all zero: the nominal system every episode, no draw).
         env: the ``ServoEnv`` being assembled (its sensor, world, robot and task).
-        renders: whether the env renders images (its target bodies must then move).
+        renders: whether the env renders images (a fisheye renderer fixes its camera).
 
     Raises:
         ValueError: a varying focal or principal point on a fisheye that renders (its
@@ -122,22 +123,10 @@ class TrueSystemVariation:
             world.target_pose,
             disc_radius=world.disc_radius,
             board=self.board,
-            bodies=self.renders,
         )
         env.robot.set_mount(self.mount @ plant.mount, nominal=self.mount)
         self.current = plant
         return plant
-
-    def sync_bodies(self, world: Any) -> None:
-        """Move the target's bodies to this episode's points, where they lag them.
-
-        For an env that renders nothing but is asked for an image (a video, ``view``):
-        one rebuild per episode that is looked at, none for the others.
-        """
-        if self.current is not None and not self.renders:
-            world.set_target(
-                world.target, world.target_pose, disc_radius=world.disc_radius, board=self.board
-            )
 
     def nominal_model(
         self, task: Any, rng: np.random.Generator, env: Any, fixed: ModelError | None

@@ -163,7 +163,7 @@ class Robot:
         if bounds is None:
             bounds = self._limit_bounds[margin] = (self.lower + margin, self.upper - margin)
         q = self.q
-        return bool((q <= bounds[0]).any() or (q >= bounds[1]).any())
+        return np.count_nonzero((q <= bounds[0]) | (q >= bounds[1])) > 0
 
     # --- kinematics -------------------------------------------------------------------
     def jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
@@ -193,9 +193,9 @@ class Robot:
         R = (self.camera_pose() if T_wc is None else T_wc)[:3, :3]
         V_world = np.concatenate((R @ twist[:3], R @ twist[3:]))
         J = self.jacobian(q)
-        qd = J.T @ np.linalg.solve(J @ J.T + self._dls_damping, V_world)
+        qd = J.T @ _solve(J @ J.T + self._dls_damping, V_world)
         # common scaling keeps the direction of motion when a joint saturates
-        scale = (np.abs(qd) / self.max_speed).max()
+        scale = np.maximum.reduce(np.abs(qd) / self.max_speed)
         if scale > 1:
             qd = qd / scale
         dt = self.dt
@@ -303,13 +303,25 @@ class Robot:
     def _newton_step(self, q: np.ndarray, e: np.ndarray) -> np.ndarray:
         """One damped Newton step from ``q`` on the pose error ``e``, in the joint limits."""
         J = self.jacobian(q)
-        step = J.T @ np.linalg.solve(J @ J.T + _NEWTON_DAMPING, e)
+        step = J.T @ _solve(J @ J.T + _NEWTON_DAMPING, e)
         return np.minimum(np.maximum(q + step, self.lower), self.upper)
 
 
 def _scipy_rotation_vector(R: np.ndarray) -> np.ndarray:
     """The rotation vector of R by scipy: the ``ik="pybullet"`` path's, for its bits."""
     return rotation_from_matrix(R).as_rotvec()
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(A, b)`` for one damped (positive definite) system, bit for bit.
+
+    Its LAPACK kernel without the wrapper, a third of its 6 us: the systems here are
+    J J^T plus a damping, never singular, so the wrapper's singularity error cannot occur.
+    """
+    return _SOLVE1(A, b, signature="dd->d")
+
+
+_SOLVE1 = np.linalg._umath_linalg.solve1
 
 
 _IK_TOLERANCE = 1e-7

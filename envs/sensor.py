@@ -229,7 +229,7 @@ class EyeInHandCamera:
 
     def project(self, T_wc: Pose) -> tuple[np.ndarray, np.ndarray]:
         """Exact pixels (N, 2) through the current camera, and visibility (N,)."""
-        return self.camera.project_visible(self.points_in_camera(T_wc))
+        return self.camera._project_visible(self.points_in_camera(T_wc))  # a float array
 
     def render(self, T_wc: Pose, camera: Camera | None = None) -> np.ndarray:
         """The RGB image (H, W, 3) uint8 at ``T_wc`` of ``camera`` (default the current)."""
@@ -239,6 +239,7 @@ class EyeInHandCamera:
             # the eye-in-hand camera leaves the arm out: TinyRenderer has no culling and
             # would pay for its meshes even out of view
             self._renderer = renderer_for(self.world.client_id, self.camera0, hide=self._hide)
+        self.world.sync_target()
         return self._renderer.render(T_wc, camera=camera or self.camera).rgb
 
     def measure(

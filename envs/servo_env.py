@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from vsgym._checks import choice, finite_scalar
+from vsgym._checks import all_true, choice, finite_scalar
 from vsgym._types import Pose
 from vsgym.cameras import Camera, PinholeCamera
 from vsgym.envs.actuation import TwistAction
@@ -366,14 +366,15 @@ class ServoEnv(gym.Env, EzPickle):
         self.max_twist = actuator.max_twist
         camera0 = sensor.camera()
         self.observation = observation(camera0)
-        self.world = World(gui=render_mode == "human")
+        renders = (
+            render_mode is not None or self.observation.needs_image or sensor.features == "detected"
+        )
+        # an env that renders nothing moves the target's body only for the images users ask
+        self.world = World(gui=render_mode == "human", lazy_target=not renders)
         self.robot = Robot(self.world, control=control, hand_eye=sensor.mount, ik=ik)
         task.place(self.world)
         self.sensor = EyeInHandCamera(sensor, self.world, hide=(self.robot.body,))
-        renders = render_mode is not None or self.observation.needs_image
-        self.plant = TrueSystemVariation(
-            task.errors.true_system, self, renders=renders or sensor.features == "detected"
-        )
+        self.plant = TrueSystemVariation(task.errors.true_system, self, renders=renders)
         self.q_goal, err = self.robot.inverse_kinematics(task.goal_pose())
         if err > 1e-5:
             raise RuntimeError(f"the goal pose is out of the arm's reach (IK residual {err:.2e})")
@@ -572,7 +573,6 @@ class ServoEnv(gym.Env, EzPickle):
         """The eye-in-hand camera's RGB image now (the last measured one if it exists)."""
         if self._last is not None and self._last.image is not None:
             return self._last.image
-        self.plant.sync_bodies(self.world)
         return self.sensor.render(self._T_wc)
 
     def view(self, camera: PinholeCamera, T_wc: Pose) -> np.ndarray:
@@ -581,7 +581,7 @@ class ServoEnv(gym.Env, EzPickle):
 
         if self._view_renderer is None:
             self._view_renderer = PinholeRenderer(self.world.client_id)
-        self.plant.sync_bodies(self.world)
+        self.world.sync_target()
         return self._view_renderer.render(T_wc, camera=camera).rgb
 
     # --- helpers ----------------------------------------------------------------------------
@@ -629,7 +629,7 @@ class ServoEnv(gym.Env, EzPickle):
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.isfinite(a).all():
+        if not all_true(np.isfinite(a)):
             raise ValueError(f"action contains NaN or infinite values: {a}")
         return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip without its Python wrappers
 

@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from vsgym._checks import choice, finite_scalar
+from vsgym._checks import all_true, choice, finite_scalar
 from vsgym._types import Pose
 from vsgym.cameras import Camera, ZoomLens
 from vsgym.envs.sensor import EyeInHandCamera, Measurement
@@ -42,7 +43,6 @@ from vsgym.geometry import (
     pose_error,
     pose_from_rotvec,
     relative_pose_error,
-    rotation_matrix,
     transform_points,
 )
 from vsgym.targets import TARGET_NAMES, Target, get_target
@@ -234,13 +234,14 @@ def feature_error(
     scales the image as an approach does, so without it a zoom plus a wrong distance
     would match the reference image far from the goal pose.
     """
-    if not visible.any():
+    n_visible = np.count_nonzero(visible)
+    if n_visible == 0:
         return 2.0
     if reference_focal is not None and camera.f != reference_focal:
         centre = np.array([camera.u0, camera.v0])
         uv = centre + (uv - centre) * (reference_focal / camera.f)
     size = camera._image_size
-    if visible.all():  # the common case: no masks
+    if n_visible == visible.size:  # the common case: no masks
         r = (uv - uv_star) / size
     else:
         r = (uv[visible] - uv_star[visible]) / size
@@ -496,7 +497,8 @@ class ServoTask:
         Translation normal with std 0.05 m x ``difficulty``; rotation vector uniform in
         +-``start_rotation`` x ``difficulty`` (tilt, tilt, roll; default (10, 10, 30) deg);
         redrawn until every point is visible through ``sensor.camera`` and the arm
-        reaches it.
+        reaches it. The candidates are drawn and screened a chunk at a time and the
+        generator is left just after the accepted one: the stream of one draw at a time.
 
         Raises:
             RuntimeError: no such pose in 200 draws.
@@ -505,20 +507,26 @@ class ServoTask:
         R_goal, p_goal = goal[:3, :3], goal[:3, 3]
         X_w = sensor.points_in_world()
         camera = sensor.camera
-        for _ in range(200):
-            rv = rng.uniform(-1, 1, 3) * self.start_rotation * d
-            t = rng.normal(0.0, 0.05 * d, 3)
-            # most draws fail: a cheap test first, the exact one where it cannot reject
-            R = R_goal @ rotation_matrix(rv)
-            if _out_of_view(camera, (X_w - (p_goal + R_goal @ t)) @ R):
-                continue
-            T = goal @ pose_from_rotvec(rv, t)
-            if not camera.visible(sensor.points_in_camera(T)).all():
-                continue
-            q, err = robot.inverse_kinematics(T, q_goal)
-            if err < 1e-5:
-                return q
-        raise RuntimeError("no reachable start pose with the target in view in 200 draws")
+        for first in range(0, START_TRIES, START_CHUNK):
+            n = min(START_CHUNK, START_TRIES - first)
+            state, U, Z = draw_start_candidates(rng, n)
+            # Generator.uniform(-1, 1) and .normal(0, s)'s operations on these draws
+            rvs = (-1.0 + 2.0 * U) * self.start_rotation * d
+            ts = 0.0 + (0.05 * d) * Z
+            # most draws fail: a cheap batched test first, the exact one where it cannot reject
+            R = R_goal @ Rotation.from_rotvec(rvs).as_matrix()
+            X = (X_w - (p_goal + ts @ R_goal.T)[:, None]) @ R
+            for k in np.flatnonzero(~_out_of_view(camera, X)):
+                T = goal @ pose_from_rotvec(rvs[k], ts[k])
+                if not camera.visible(sensor.points_in_camera(T)).all():
+                    continue
+                q, err = robot.inverse_kinematics(T, q_goal)
+                if err < 1e-5:
+                    rewind_start_draws(rng, state, k + 1)
+                    return q
+        raise RuntimeError(
+            f"no reachable start pose with the target in view in {START_TRIES} draws"
+        )
 
     def start(self, rng: np.random.Generator) -> None:
         """Draw what else the episode needs, once the start pose is set (nothing here)."""
@@ -536,7 +544,7 @@ class ServoTask:
         m = state.measurement
         t_err, r_err = self.pose_errors(state.T_wc)
         success = bool(t_err < self.success_translation and r_err < self.success_rotation)
-        lost = not m.visible.all()
+        lost = not all_true(m.visible)
         reason = (
             "success"
             if success
@@ -662,7 +670,7 @@ class MovingTargetTask(ServoTask):
         """Tracking: failure ends the episode, success is judged at the horizon."""
         m = state.measurement
         t_err, r_err = self.pose_errors(state.T_wc)
-        lost = not m.visible.all()
+        lost = not all_true(m.visible)
         at_horizon = state.steps >= self.horizon
         within = t_err < self.success_translation and r_err < self.success_rotation
         success = bool(at_horizon and within and not lost and not state.joint_limit)
@@ -737,13 +745,47 @@ def vertex_depth_errors(rng: np.random.Generator, depth_error: float, n_points: 
     return rng.uniform(0.0, depth_error) * rng.choice((-1.0, 1.0), n_points)
 
 
-def _out_of_view(camera: Camera, X: np.ndarray) -> bool:
-    """Whether a point of ``X`` (camera frame, (N, 3), to rounding) is out of view for sure.
+def draw_start_candidates(
+    rng: np.random.Generator, n: int, out: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[dict, np.ndarray, np.ndarray]:
+    """``n`` start candidates' draws in ``ServoTask.sample_start``'s order.
 
-    Sure: 1 cm or more in front of the camera and over a pixel outside the image, which
+    Per candidate, three uniform [0, 1) draws (its rotation vector) then three standard
+    normal ones (its translation), in ``out`` ((n, 3), (n, 3)) or new arrays.
+
+    Returns:
+        The generator's state before the draws (for ``rewind_start_draws``), U and Z.
+    """
+    U, Z = out if out is not None else (np.empty((n, 3)), np.empty((n, 3)))
+    state = rng.bit_generator.state
+    uniform, normal = rng.random, rng.standard_normal
+    for u, z in zip(U, Z):
+        uniform(out=u)
+        normal(out=z)
+    return state, U, Z
+
+
+def rewind_start_draws(rng: np.random.Generator, state: dict, n: int) -> None:
+    """Put ``rng`` back to just after the ``n``-th candidate drawn from ``state``."""
+    rng.bit_generator.state = state
+    for _ in range(n):
+        rng.random(3)
+        rng.standard_normal(3)
+
+
+START_TRIES = 200
+"""Start candidates a reset draws at most."""
+START_CHUNK = 16
+"""Start candidates screened at once (about one is accepted in 16 on the default envs)."""
+
+
+def _out_of_view(camera: Camera, X: np.ndarray) -> np.ndarray:
+    """Whether a point of ``X`` (camera frame, (..., N, 3)) is out of view for sure (...).
+
+    Sure, to rounding: 1 cm or more in front of the camera and over a pixel outside the image, which
     rounding errors of 1e-15 m cannot bring in (they move such a pixel by 1e-8 px).
     """
     uv, valid = camera.project(X)
     with np.errstate(invalid="ignore"):
         out = (uv < -1.0) | (uv > camera._image_size + 1.0)
-    return bool((valid & (X[:, 2] > 0.01) & out.any(axis=1)).any())
+    return (valid & (X[..., 2] > 0.01) & out.any(axis=-1)).any(axis=-1)

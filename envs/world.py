@@ -4,6 +4,11 @@
 its ``client_id``. Bodies are created once (the arm when the world opens, the target
 when it is first set) and moved on reset, never re-loaded; a target of another size (a
 task that draws one per episode) is built once and parked out of view while unused.
+
+A world whose images are rare (``lazy_target``: an env that renders nothing unless a user
+asks, true or raster features) keeps the target's body where it was until the next image
+(``sync_target``): the features project ``target`` at ``target_pose``, never the body, and
+the body, a fixed multibody, costs each physics substep 40 % of the arm's own dynamics.
 """
 
 from __future__ import annotations
@@ -78,6 +83,8 @@ class World:
     Args:
         gui: open the GUI (``render_mode="human"``) instead of the DIRECT client.
         timestep: physics step, seconds.
+        lazy_target: build and move the target's body only when an image needs it
+            (``sync_target``), not at every ``set_target`` and ``move_target``.
 
     Attributes:
         target: the target last set (``set_target``), or None.
@@ -85,7 +92,9 @@ class World:
         disc_radius: the radius of its discs, metres.
     """
 
-    def __init__(self, *, gui: bool = False, timestep: float = 1.0 / 240.0) -> None:
+    def __init__(
+        self, *, gui: bool = False, timestep: float = 1.0 / 240.0, lazy_target: bool = False
+    ) -> None:
         if gui and not os.environ.get("DISPLAY"):
             # PyBullet's GUI would hang waiting for an X server
             warnings.warn(
@@ -109,6 +118,10 @@ class World:
         self.target: Target | None = None
         self.target_pose: Pose = np.eye(4)
         self.disc_radius = 0.0
+        self.lazy_target = lazy_target
+        self._board = False
+        self._wanted_key: tuple | None = None  # the key of ``target``, for its body
+        self._target_due = False  # whether the body lags target / target_pose
 
     # --- bodies -----------------------------------------------------------------------
     def load_urdf(self, name: str, path: str, pose: Pose | None = None, **kwargs) -> int:
@@ -119,26 +132,40 @@ class World:
         self.bodies[name] = p.loadURDF(path, pos, quat, physicsClientId=self.client_id, **kwargs)
         return self.bodies[name]
 
-    def set_target(
-        self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool, bodies: bool = True
-    ) -> None:
-        """Build (once per target) the target's discs and board, and place them at T_wt.
+    def set_target(self, target: Target, T_wt: Pose, *, disc_radius: float, board: bool) -> None:
+        """Set the target and place it at T_wt; build (once per target) its discs and board.
 
         Each point is a thin disc of colour ``PALETTE_RGBA[i]`` (``vsgym.envs.detect``)
         facing the target frame's -z axis (towards a camera at the desired pose); a
         coplanar target sits on a white board, a non-coplanar one has each disc on a grey
-        post reaching the board plane. ``bodies=False`` keeps the bodies built (once
-        some are) and changes only ``target``, the points that features project: for an
-        env that renders nothing (a rebuild costs ~6 ms and ~120 kB PyBullet never frees).
+        post reaching the board plane. A ``lazy_target`` world builds them at the next
+        ``sync_target`` (a rebuild costs ~6 ms and ~120 kB PyBullet never frees).
         """
-        key = (target.name, target.points.tobytes(), disc_radius, board)
-        if key != self._target_key and (bodies or self._target_key is None):
+        self.target, self.disc_radius, self._board = target, disc_radius, board
+        self._wanted_key = (target.name, target.points.tobytes(), disc_radius, board)
+        self.move_target(T_wt)
+
+    def move_target(self, T_wt: Pose) -> None:
+        """Place the target at ``T_wt`` (world frame); ``target_pose`` keeps it exactly."""
+        if self.target is None:
+            raise ValueError("set_target before move_target: the world has no target")
+        self.target_pose = np.array(T_wt, dtype=float)
+        self._target_due = True
+        if not self.lazy_target:
+            self.sync_target()
+
+    def sync_target(self) -> None:
+        """Bring the target's body to ``target`` at ``target_pose`` (before an image)."""
+        if not self._target_due:
+            return
+        key = self._wanted_key
+        if key != self._target_key:
             # the last target is parked, not removed: PyBullet never frees the visual shapes
             # of a removed body, so a target changing every episode would leak memory
             self._park_target()
             parked = self._parked.pop(key, None)
             if parked is None:
-                self._build_target(target, disc_radius, board)
+                self._build_target(self.target, self.disc_radius, self._board)
             else:
                 self.bodies["target"] = parked[0]
                 for link, rgba in parked[1]:
@@ -146,18 +173,11 @@ class World:
                         parked[0], link, rgbaColor=rgba, physicsClientId=self.client_id
                     )
             self._target_key = key
-        self.target, self.disc_radius = target, disc_radius
-        self.move_target(T_wt)
-
-    def move_target(self, T_wt: Pose) -> None:
-        """Place the target body at ``T_wt`` (world frame); ``target_pose`` keeps it exactly."""
-        if self.target is None:
-            raise ValueError("set_target before move_target: the world has no target")
-        self.target_pose = np.array(T_wt, dtype=float)
         pos, quat = _pose_to_pybullet(self.target_pose)
         p.resetBasePositionAndOrientation(
             self.bodies["target"], pos, quat, physicsClientId=self.client_id
         )
+        self._target_due = False
 
     def _park_target(self) -> None:
         """Keep the target body for its key's return, out of view and transparent.

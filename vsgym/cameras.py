@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from vsgym._checks import choice, finite_scalar, float_array, positive_int
+from vsgym._checks import all_true, choice, finite_scalar, float_array, positive_int
 from vsgym._types import FloatArray, Mask, Matrix3, Normalized, Pixels, Points3, Rays
 from vsgym.geometry import skew as skew_matrix
 
@@ -294,7 +294,15 @@ class _Intrinsics:
 
     def project_visible(self, X: Points3) -> tuple[Pixels, Mask]:
         """``project(X)`` and ``visible(X)`` in one pass: pixels (..., N, 2) and (..., N) mask."""
-        uv, valid = self.project(X)
+        return self._project_visible(float_array("X", X, (-1, 3)))
+
+    def _project_visible(self, X: Points3) -> tuple[Pixels, Mask]:
+        """``project_visible`` of a checked float array (the kernel of the step loops)."""
+        m, valid = self._project_normalized(X)
+        uv = self._to_pixels(m)
+        if all_true(valid):  # no NaN pixel: _in_image without its error state
+            inside = (uv >= 0) & (uv <= self._image_size)
+            return uv, inside[..., 0] & inside[..., 1]
         return uv, valid & self._in_image(uv)
 
     def depth(self, X: Points3) -> FloatArray:
@@ -356,7 +364,7 @@ class PinholeCamera(_Intrinsics):
     def _project_normalized(self, X: Points3) -> tuple[Normalized, Mask]:
         Z = X[..., 2:]
         valid = Z[..., 0] > 0
-        if valid.all():  # the common case, without the masking
+        if all_true(valid):  # the common case, without the masking
             return X[..., :2] / Z, valid
         safe = np.where(valid, Z[..., 0], 1.0)
         m = X[..., :2] / safe[..., None]

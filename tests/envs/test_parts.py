@@ -132,6 +132,7 @@ def test_moving_target_is_smooth_bounded_seeded_and_moves_the_body():
     assert np.linalg.norm(v, axis=1).max() <= task.speed * (1 + 1e-9)
     assert np.linalg.norm(a, axis=1).max() <= task.acceleration * (1 + 1e-6)
     assert np.linalg.norm(traces[0][-1]) > 0.01  # it did move
+    u.camera_image()  # this env renders nothing else: its body follows for images
     pos, _ = p.getBasePositionAndOrientation(
         u.world.bodies["target"], physicsClientId=u.world.client_id
     )

@@ -7,6 +7,7 @@ import pytest
 import vsgym.envs  # noqa: F401
 from vsgym.cameras import BrownConradyCamera, PinholeCamera, UnifiedCamera
 from vsgym.envs import task as task_module
+from vsgym.geometry import pose_from_rotvec
 
 FAST = {"control": "kinematic"}
 
@@ -49,17 +50,45 @@ def test_the_cheap_view_test_changes_no_start(env_id, monkeypatch):
     cheap = task_module._out_of_view
 
     def counted(camera, X):
-        calls.append(cheap(camera, X))
-        return calls[-1]
+        calls.extend(cheap(camera, X))
+        return cheap(camera, X)
 
     monkeypatch.setattr(task_module, "_out_of_view", counted)
     with_it = starts(env, range(15))
-    monkeypatch.setattr(task_module, "_out_of_view", lambda camera, X: False)
+    monkeypatch.setattr(
+        task_module, "_out_of_view", lambda camera, X: np.zeros(X.shape[:-2], dtype=bool)
+    )
     without = starts(env, range(15))
     for (q1, T1), (q2, T2) in zip(with_it, without, strict=True):
         assert np.array_equal(q1, q2) and np.array_equal(T1, T2)  # bit for bit
     if env_id == "vsgym/PinholeServo-v0":
         assert sum(calls) > len(calls) / 2  # most pinhole draws end at the cheap test
+
+
+def one_draw_at_a_time(task, rng, sensor, robot, q_goal):
+    """``ServoTask.sample_start`` as it was before its chunks: one candidate per loop."""
+    goal = task.goal_pose()
+    for _ in range(task_module.START_TRIES):
+        rv = rng.uniform(-1, 1, 3) * task.start_rotation * task.difficulty
+        t = rng.normal(0.0, 0.05 * task.difficulty, 3)
+        T = goal @ pose_from_rotvec(rv, t)
+        if sensor.camera.visible(sensor.points_in_camera(T)).all():
+            q, err = robot.inverse_kinematics(T, q_goal)
+            if err < 1e-5:
+                return q
+    raise AssertionError("no start")
+
+
+@pytest.mark.parametrize("env_id", ["vsgym/PinholeServo-v0", "vsgym/PinholeServoHard-v0"])
+def test_the_chunked_start_draw_is_the_one_at_a_time_draw_and_stream(env_id):
+    u = gym.make(env_id, **FAST).unwrapped
+    u.reset(seed=0)
+    for seed in range(12):
+        chunked, single = np.random.default_rng(seed), np.random.default_rng(seed)
+        q = u.task.sample_start(chunked, u.sensor, u.robot, u.q_goal)
+        q_ref = one_draw_at_a_time(u.task, single, u.sensor, u.robot, u.q_goal)
+        assert np.array_equal(q, q_ref)  # bit for bit
+        assert chunked.bit_generator.state == single.bit_generator.state  # left at the same draw
 
 
 def test_newton_ik_draws_the_same_starts_to_5e7():

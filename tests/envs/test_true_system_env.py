@@ -177,12 +177,15 @@ def test_bad_true_system_arguments_raise():
 def test_rendered_targets_move_with_the_plant_and_feature_only_envs_keep_their_bodies():
     ranges = {"target_points": 0.2, "target_scale": 0.1}
     fast = gym.make("vsgym/PinholeServo-v0", feature_source="raster", true_system=ranges)
+    world = fast.unwrapped.world
     fast.reset(seed=0)
-    body = fast.unwrapped.world.bodies["target"]
-    first = fast.unwrapped.world.target.points.copy()
+    assert "target" not in world.bodies  # built for the first image only
+    fast.unwrapped.camera_image()
+    body = world.bodies["target"]
+    first = world.target.points.copy()
     fast.reset(seed=1)
-    assert fast.unwrapped.world.bodies["target"] == body  # no rebuild (PyBullet leaks it)
-    assert not np.array_equal(fast.unwrapped.world.target.points, first)
+    assert world.bodies["target"] == body  # no rebuild (PyBullet leaks it)
+    assert not np.array_equal(world.target.points, first)
     fast.close()
     # a detecting env rebuilds its discs: the detected reference is the true projection
     seen = gym.make("vsgym/PinholeServo-v0", feature_source="detected", true_system=ranges)

@@ -159,6 +159,27 @@ def test_a_target_size_is_built_once_and_parked_out_of_the_images():
     env.close()
 
 
+def test_a_lazy_world_builds_and_moves_the_target_body_only_for_images():
+    import pybullet as p
+
+    points = np.array([[0.0, 0.0, Z], [0.1, 0.0, Z], [0.0, 0.08, Z]])
+    eager, lazy = World(), World(lazy_target=True)
+    for w in (eager, lazy):
+        w.set_target(Target("three", points), np.eye(4), disc_radius=RADIUS, board=False)
+        w.move_target(make_pose(np.eye(3), [0.0, 0.02, 0.0]))
+        w.move_target(make_pose(np.eye(3), [0.05, 0.0, 0.0]))
+        assert w.target_pose[0, 3] == 0.05  # what the features project, at once
+    assert "target" in eager.bodies and "target" not in lazy.bodies
+    camera_pose = make_pose(np.eye(3), [0.04, 0.0, 0.0])
+    images = [_sensor(w, "detected", 0.0).render(camera_pose) for w in (eager, lazy)]
+    np.testing.assert_array_equal(images[1], images[0])  # the image syncs the body first
+    pos, _ = p.getBasePositionAndOrientation(lazy.bodies["target"], physicsClientId=lazy.client_id)
+    np.testing.assert_allclose(pos, [0.05, 0.0, 0.0], atol=1e-12)
+    assert images[0].min() < 200  # the discs are in view
+    for w in (eager, lazy):
+        w.close()
+
+
 def test_the_moving_target_stays_reachable_and_in_the_workspace_over_long_episodes():
     env = gym.make(ZOOM_TRACK_ID)
     u = env.unwrapped
