@@ -455,16 +455,10 @@ class BatchedServoEnv(gym.vector.VectorEnv):
     def _check_starts(self, U: np.ndarray, Z: np.ndarray):
         """Which candidate starts (M,) see every point, and their rotations and positions.
 
-        ``U`` (M, 3) uniform in [0, 1) and ``Z`` (M, 3) standard normal draws make the
-        rotation vector ``uniform(-1, 1) * start_rotation * difficulty`` and the
-        translation ``normal(0, 0.05 * difficulty)`` of ``ServoTask.sample_start`` (the
-        same operations as ``Generator.uniform`` and ``.normal``), applied to the goal.
+        ``U`` (M, 3) uniform in [0, 1) and ``Z`` (M, 3) standard normal draws: the poses of
+        ``ServoTask.start_candidates``.
         """
-        d, R_goal = self.task.difficulty, self.goal[:3, :3]
-        rv = (-1.0 + 2.0 * U) * self.task.start_rotation * d
-        t = 0.0 + (0.05 * d) * Z
-        R = R_goal @ Rotation.from_rotvec(rv).as_matrix()  # goal @ pose_from_rotvec(rv, t)
-        p = self.goal[:3, 3] + t @ R_goal.T
+        _, _, R, p = self.task.start_candidates(U, Z)
         X = (self._X_w[None] - p[:, None]) @ R
         m, valid = self.camera0.project_normalized(X)
         uv = self._pixels(m, np.full(len(X), self.camera0.f))

@@ -503,19 +503,14 @@ class ServoTask:
         Raises:
             RuntimeError: no such pose in 200 draws.
         """
-        d, goal = self.difficulty, self.goal_pose()
-        R_goal, p_goal = goal[:3, :3], goal[:3, 3]
+        goal = self.goal_pose()
         X_w = sensor.points_in_world()
         camera = sensor.camera
         for first in range(0, START_TRIES, START_CHUNK):
-            n = min(START_CHUNK, START_TRIES - first)
-            state, U, Z = draw_start_candidates(rng, n)
-            # Generator.uniform(-1, 1) and .normal(0, s)'s operations on these draws
-            rvs = (-1.0 + 2.0 * U) * self.start_rotation * d
-            ts = 0.0 + (0.05 * d) * Z
+            state, U, Z = draw_start_candidates(rng, min(START_CHUNK, START_TRIES - first))
+            rvs, ts, R, p = self.start_candidates(U, Z)
             # most draws fail: a cheap batched test first, the exact one where it cannot reject
-            R = R_goal @ Rotation.from_rotvec(rvs).as_matrix()
-            X = (X_w - (p_goal + ts @ R_goal.T)[:, None]) @ R
+            X = (X_w - p[:, None]) @ R
             for k in np.flatnonzero(~_out_of_view(camera, X)):
                 T = goal @ pose_from_rotvec(rvs[k], ts[k])
                 if not camera.visible(sensor.points_in_camera(T)).all():
@@ -527,6 +522,22 @@ class ServoTask:
         raise RuntimeError(
             f"no reachable start pose with the target in view in {START_TRIES} draws"
         )
+
+    def start_candidates(self, U: np.ndarray, Z: np.ndarray):
+        """The start poses of candidate draws (``draw_start_candidates``' U, Z, (M, 3) each).
+
+        Returns:
+            The rotation vectors ``uniform(-1, 1) * start_rotation * difficulty`` and the
+            translations ``normal(0, 0.05 * difficulty)`` (M, 3) of ``sample_start`` (the
+            operations of ``Generator.uniform`` and ``.normal`` on these draws), and the
+            cameras' rotations (M, 3, 3) and positions (M, 3) in the world: ``goal @
+            pose_from_rotvec(rv, t)`` to rounding.
+        """
+        d, goal = self.difficulty, self.goal_pose()
+        rv = (-1.0 + 2.0 * U) * self.start_rotation * d
+        t = 0.0 + (0.05 * d) * Z
+        R = goal[:3, :3] @ Rotation.from_rotvec(rv).as_matrix()
+        return rv, t, R, goal[:3, 3] + t @ goal[:3, :3].T
 
     def start(self, rng: np.random.Generator) -> None:
         """Draw what else the episode needs, once the start pose is set (nothing here)."""
