@@ -45,7 +45,7 @@ class Robot:
         ik: the inverse kinematics of ``inverse_kinematics``: "pybullet" (PyBullet's IK,
             refined by Newton steps: the starts of the README's seeded tables) or
             "newton" (Newton steps from the goal joints, PyBullet's IK where they stall:
-            starts within 5e-7 m and rad of "pybullet"'s, resets 2-3x faster).
+            starts within 5e-7 m and rad of "pybullet"'s, resets about 4x faster).
     """
 
     def __init__(
