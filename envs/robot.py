@@ -318,10 +318,12 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     Its LAPACK kernel without the wrapper, a third of its 6 us: the systems here are
     J J^T plus a damping, never singular, so the wrapper's singularity error cannot occur.
     """
+    if _SOLVE1 is None:  # a NumPy without this private kernel
+        return np.linalg.solve(A, b)
     return _SOLVE1(A, b, signature="dd->d")
 
 
-_SOLVE1 = np.linalg._umath_linalg.solve1
+_SOLVE1 = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", None)
 
 
 _IK_TOLERANCE = 1e-7

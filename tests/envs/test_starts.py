@@ -110,3 +110,13 @@ def test_newton_ik_falls_back_to_pybullet_far_from_q0():
 def test_an_unknown_ik_solver_raises():
     with pytest.raises(ValueError, match="ik"):
         gym.make("vsgym/PinholeServo-v0", ik="fast")
+
+
+def test_the_arms_solver_is_numpys_solve_bit_for_bit():
+    from vsgym.envs.robot import _solve
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        J = rng.normal(size=(6, 6))
+        A, b = J @ J.T + 1e-4 * np.eye(6), rng.normal(size=6)
+        assert np.array_equal(_solve(A, b), np.linalg.solve(A, b))
