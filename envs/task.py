@@ -793,7 +793,7 @@ START_CHUNK = 16
 def _out_of_view(camera: Camera, X: np.ndarray) -> np.ndarray:
     """Whether a point of ``X`` (camera frame, (..., N, 3)) is out of view for sure (...).
 
-    Sure, to rounding: 1 cm or more in front of the camera and over a pixel outside the image, which
+    Sure: 1 cm or more in front of the camera and over a pixel outside the image, which
     rounding errors of 1e-15 m cannot bring in (they move such a pixel by 1e-8 px).
     """
     uv, valid = camera.project(X)

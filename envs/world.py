@@ -119,8 +119,7 @@ class World:
         self.target_pose: Pose = np.eye(4)
         self.disc_radius = 0.0
         self.lazy_target = lazy_target
-        self._board = False
-        self._wanted_key: tuple | None = None  # the key of ``target``, for its body
+        self._wanted_key: tuple | None = None  # (name, points, radius, board) of ``target``
         self._target_due = False  # whether the body lags target / target_pose
 
     # --- bodies -----------------------------------------------------------------------
@@ -141,7 +140,7 @@ class World:
         post reaching the board plane. A ``lazy_target`` world builds them at the next
         ``sync_target`` (a rebuild costs ~6 ms and ~120 kB PyBullet never frees).
         """
-        self.target, self.disc_radius, self._board = target, disc_radius, board
+        self.target, self.disc_radius = target, disc_radius
         self._wanted_key = (target.name, target.points.tobytes(), disc_radius, board)
         self.move_target(T_wt)
 
@@ -165,7 +164,7 @@ class World:
             self._park_target()
             parked = self._parked.pop(key, None)
             if parked is None:
-                self._build_target(self.target, self.disc_radius, self._board)
+                self._build_target(self.target, self.disc_radius, board=key[3])
             else:
                 self.bodies["target"] = parked[0]
                 for link, rgba in parked[1]:

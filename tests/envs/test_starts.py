@@ -50,8 +50,9 @@ def test_the_cheap_view_test_changes_no_start(env_id, monkeypatch):
     cheap = task_module._out_of_view
 
     def counted(camera, X):
-        calls.extend(cheap(camera, X))
-        return cheap(camera, X)
+        out = cheap(camera, X)
+        calls.extend(out)
+        return out
 
     monkeypatch.setattr(task_module, "_out_of_view", counted)
     with_it = starts(env, range(15))
