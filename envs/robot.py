@@ -19,7 +19,14 @@ import pybullet as p
 from vsgym._checks import choice, float_array
 from vsgym._types import Pose, Twist
 from vsgym.envs.world import World
-from vsgym.geometry import adjoint, invert, make_pose, rotation_from_matrix, rotation_vector
+from vsgym.geometry import (
+    adjoint,
+    invert,
+    make_pose,
+    quaternion_from_matrix,
+    rotation_vector,
+    rotation_vector_from_quaternion,
+)
 
 __all__ = ["Robot", "XARM6_URDF", "DEFAULT_HAND_EYE"]
 
@@ -45,7 +52,7 @@ class Robot:
         ik: the inverse kinematics of ``inverse_kinematics``: "pybullet" (PyBullet's IK,
             refined by Newton steps: the starts of the README's seeded tables) or
             "newton" (Newton steps from the goal joints, PyBullet's IK where they stall:
-            starts within 5e-7 m and rad of "pybullet"'s, resets about 4x faster).
+            starts within 5e-7 m and rad of "pybullet"'s, resets about 3x faster).
     """
 
     def __init__(
@@ -248,7 +255,7 @@ class Robot:
         """PyBullet's IK from ``q0`` (its rest pose), then up to 50 Newton steps."""
         c = self.world.client_id
         T_link = T_wc @ self._cam_to_link
-        pos, quat = T_link[:3, 3].tolist(), rotation_from_matrix(T_link[:3, :3]).as_quat().tolist()
+        pos, quat = T_link[:3, 3].tolist(), quaternion_from_matrix(T_link[:3, :3]).tolist()
         self.reset_joints(q0)
         q = np.array(
             p.calculateInverseKinematics(
@@ -308,8 +315,8 @@ class Robot:
 
 
 def _scipy_rotation_vector(R: np.ndarray) -> np.ndarray:
-    """The rotation vector of R by scipy: the ``ik="pybullet"`` path's, for its bits."""
-    return rotation_from_matrix(R).as_rotvec()
+    """The rotation vector of R, scipy's bit for bit: the ``ik="pybullet"`` path's bits."""
+    return rotation_vector_from_quaternion(quaternion_from_matrix(R))
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -228,7 +228,7 @@ class ServoEnv(gym.Env, EzPickle):
             (default): the same true system every episode.
         control: "velocity" (motors + physics) or "kinematic".
         ik: the arm's inverse kinematics of the start poses: "pybullet" (the seeded
-            tables' starts) or "newton" (resets about 4x faster, starts within 5e-7 m and
+            tables' starts) or "newton" (resets about 3x faster, starts within 5e-7 m and
             rad of "pybullet"'s; see ``vsgym.envs.robot.Robot``).
         max_speed, max_rotation_speed: twist of a unit action.
         success_translation, success_rotation: success tolerances (m, deg).

@@ -29,6 +29,8 @@ __all__ = [
     "pose_error",
     "adjoint",
     "rotation_from_matrix",
+    "quaternion_from_matrix",
+    "rotation_vector_from_quaternion",
     "relative_pose_error",
 ]
 
@@ -78,15 +80,80 @@ def rotation_from_matrix(R: FloatArray) -> Rotation:
     matrices too) takes scipy's own path.
     """
     R = np.asarray(R, dtype=float)
-    if R.shape == (3, 3):
-        off = np.abs(R @ R.T - _EYE3).max()
-        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-        if off <= 1e-13 and a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) > 0:
-            return Rotation.from_matrix(R, assume_valid=True)
+    if _rotation_rows(R) is not None:
+        return Rotation.from_matrix(R, assume_valid=True)
     return Rotation.from_matrix(R)
 
 
-_EYE3 = np.eye(3)
+def quaternion_from_matrix(R: FloatArray) -> FloatArray:
+    """The unit quaternion (x, y, z, w) of one (3, 3) rotation matrix.
+
+    ``Rotation.from_matrix(R).as_quat()`` bit for bit (a test checks it), a tenth of its
+    cost: Markley's method, with scipy's choice of the largest of the diagonal and the
+    trace and its order of operations, on Python floats. Where R fails
+    ``rotation_from_matrix``'s check, scipy's result.
+    """
+    R = np.asarray(R, dtype=float)
+    m = _rotation_rows(R)
+    if m is None:
+        return rotation_from_matrix(R).as_quat()
+    trace = m[0][0] + m[1][1] + m[2][2]
+    i, top = 0, m[0][0]  # the first largest of m00, m11, m22, trace, as scipy's argmax
+    for k in (1, 2):
+        if m[k][k] > top:
+            i, top = k, m[k][k]
+    if trace > top:
+        q = [m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1], 1 + trace]
+    else:
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q = [0.0, 0.0, 0.0, m[k][j] - m[j][k]]
+        q[i] = 1 - trace + 2 * m[i][i]
+        q[j] = m[j][i] + m[i][j]
+        q[k] = m[k][i] + m[i][k]
+    x, y, z, w = q
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    return np.array([x / norm, y / norm, z / norm, w / norm])
+
+
+def rotation_vector_from_quaternion(q: FloatArray) -> FloatArray:
+    """The rotation vector theta*u (3,) of a unit quaternion (x, y, z, w), theta in [0, pi].
+
+    scipy's ``as_rotvec`` of the rotation that stores q, bit for bit: its sign choice,
+    angle and small-angle series, on Python floats. So ``Rotation.from_matrix(R).as_rotvec()``
+    is ``rotation_vector_from_quaternion(quaternion_from_matrix(R))`` (a test checks it).
+    """
+    x, y, z, w = np.asarray(q, dtype=float).tolist()
+    if w < 0 or (w == 0 and (x < 0 or (x == 0 and (y < 0 or (y == 0 and z < 0))))):
+        x, y, z, w = -x, -y, -z, -w  # the quaternion of w >= 0: theta in [0, pi]
+    theta = 2 * math.atan2(math.sqrt(x * x + y * y + z * z), w)
+    if theta <= 1e-3:
+        t2 = theta * theta
+        scale = 2 + t2 / 12 + 7 * t2 * t2 / 2880  # theta / sin(theta / 2), its series
+    else:
+        scale = theta / math.sin(theta / 2)
+    return np.array([scale * x, scale * y, scale * z])
+
+
+def _rotation_rows(R: np.ndarray) -> list | None:
+    """The rows of R (lists) where R is a rotation matrix that scipy's check passes.
+
+    That is one (3, 3) R with R R^T within 1e-13 of I and det R > 0 (a NaN or an inf
+    entry fails one of the two), on Python floats; None for any other array.
+    """
+    if R.shape != (3, 3):
+        return None
+    rows = R.tolist()
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    off = max(
+        abs(a * a + b * b + c * c - 1.0),
+        abs(d * d + e * e + f * f - 1.0),
+        abs(g * g + h * h + i * i - 1.0),
+        abs(a * d + b * e + c * f),
+        abs(a * g + b * h + c * i),
+        abs(d * g + e * h + f * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return rows if off <= 1e-13 and det > 0 else None
 
 
 def rotation_matrix(rotvec: FloatArray) -> FloatArray:

@@ -10,8 +10,10 @@ from vsgym.geometry import (
     make_pose,
     pose_error,
     pose_from_rotvec,
+    quaternion_from_matrix,
     rotation_matrix,
     rotation_vector,
+    rotation_vector_from_quaternion,
     se3_exp,
     skew,
     transform_points,
@@ -95,6 +97,32 @@ def test_rotation_matrix_and_vector_are_scipys_to_rounding(angle):
         if angle < np.pi:  # at pi, u and -u are the same rotation
             np.testing.assert_allclose(back, rv, rtol=0, atol=1e-14)
         np.testing.assert_allclose(rotation_matrix(back), R, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 1e-3, 2e-3, 0.5, 2.0, 3.1, np.pi])
+def test_quaternion_and_rotation_vector_are_scipys_bit_for_bit(angle):
+    """Each branch of Markley's method (the largest of m00, m11, m22 and the trace) and
+    of the angle (series, exact), on rotations and on products of them (R R^T != I by
+    an ulp), as the IK's pose residuals compute them."""
+    rng = np.random.default_rng(1)
+    axes = rng.normal(size=(400, 3))
+    R = Rotation.from_rotvec(angle * axes / np.linalg.norm(axes, axis=1, keepdims=True))
+    other = Rotation.random(400, random_state=2).as_matrix()
+    matrices = np.concatenate([R.as_matrix(), R.as_matrix() @ other @ other.swapaxes(1, 2)])
+    for M in matrices:
+        scipys = Rotation.from_matrix(M)
+        q = quaternion_from_matrix(M)
+        assert np.array_equal(q, scipys.as_quat())
+        assert np.array_equal(rotation_vector_from_quaternion(q), scipys.as_rotvec())
+
+
+def test_quaternion_of_a_matrix_scipy_would_correct_is_scipys():
+    skewed = np.diag([1.0, 1.0, 1.0 + 1e-9])  # orthonormalized by scipy
+    assert np.array_equal(quaternion_from_matrix(skewed), Rotation.from_matrix(skewed).as_quat())
+    with pytest.raises(ValueError, match="determinant"):
+        quaternion_from_matrix(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError), np.errstate(invalid="ignore"):  # NaN: scipy's error
+        quaternion_from_matrix(np.full((3, 3), np.nan))
 
 
 def test_bad_shapes_raise():
