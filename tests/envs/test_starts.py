@@ -121,3 +121,22 @@ def test_the_arms_solver_is_numpys_solve_bit_for_bit():
         J = rng.normal(size=(6, 6))
         A, b = J @ J.T + 1e-4 * np.eye(6), rng.normal(size=6)
         assert np.array_equal(_solve(A, b), np.linalg.solve(A, b))
+
+
+def test_the_default_ik_gives_the_starts_of_scipys_rotations_bit_for_bit(monkeypatch):
+    """The refinement's rotation vectors and the IK target's quaternion on Python floats
+    (``vsgym.geometry``) leave the seeded starts as scipy's Rotation gave them."""
+    from scipy.spatial.transform import Rotation
+
+    from vsgym.envs import robot as robot_module
+
+    env = gym.make("vsgym/PinholeServo-v0", **FAST)
+    ours = starts(env, range(20))
+    monkeypatch.setattr(
+        robot_module, "_scipy_rotation_vector", lambda R: Rotation.from_matrix(R).as_rotvec()
+    )
+    monkeypatch.setattr(
+        robot_module, "quaternion_from_matrix", lambda R: Rotation.from_matrix(R).as_quat()
+    )
+    for (q1, _), (q2, _) in zip(ours, starts(env, range(20)), strict=True):
+        assert np.array_equal(q1, q2)
