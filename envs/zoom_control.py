@@ -404,7 +404,7 @@ class ZoomControlEnv(ServoEnv):
         detection: "rendered" (colour blobs on the rendered image) or "fast" (the discs
             rasterized through the camera model, ``vsgym.envs.raster``: the same pixels
             without rendering, for training; evaluate on "rendered").
-        difficulty, focal_error, depth_error, control: as for ``ServoEnv``.
+        difficulty, focal_error, depth_error, control, ik: as for ``ServoEnv``.
         success_translation, success_rotation: as for ``ServoEnv``.
         target_speed, target_acceleration, target_turn_time: a moving target, as for
             ``ServoEnv`` (0: static).
@@ -435,6 +435,7 @@ class ZoomControlEnv(ServoEnv):
         focal_error: float = 0.0,
         depth_error: float = 0.0,
         control: str = "kinematic",
+        ik: str = "pybullet",
         success_translation: float = 0.002,
         success_rotation: float = 0.5,
         target_speed: float = 0.0,
@@ -469,6 +470,7 @@ class ZoomControlEnv(ServoEnv):
             actuator,
             lambda camera: ZoomObservation(actuator, task.horizon),
             control=control,
+            ik=ik,
             render_mode=render_mode,
             render_view=render_view,
             render_size=(render_width, render_height),

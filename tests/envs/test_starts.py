@@ -140,3 +140,12 @@ def test_the_default_ik_gives_the_starts_of_scipys_rotations_bit_for_bit(monkeyp
     )
     for (q1, _), (q2, _) in zip(ours, starts(env, range(20)), strict=True):
         assert np.array_equal(q1, q2)
+
+
+def test_the_zoom_control_ids_take_the_ik_solver():
+    exact = gym.make("vsgym/ZoomControlFast-v0")
+    newton = gym.make("vsgym/ZoomControlFast-v0", ik="newton")
+    for (_, T1), (_, T2) in zip(starts(exact, range(3)), starts(newton, range(3)), strict=True):
+        np.testing.assert_allclose(T2, T1, rtol=0, atol=5e-7)
+    with pytest.raises(ValueError, match="ik"):
+        gym.make("vsgym/ZoomControlFast-v0", ik="fast")
