@@ -524,3 +524,6 @@ for tb in "Tahri6 it/current/constant" "Malis7 points/current/constant"; do
 done
 $V/python benchmarks/region_table.py "square=$M/square-box-all-e30.json" \
   "tahri6=$M/tahri6-box-all-e30.json" "malis7=$M/malis7-box-all-e30.json"
+$V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic \
+  --controller points/current/constant --env-kwargs error_scale=1.5 ${AXES[ood]} $E30 \
+  --variants all --select-episodes 50 --json $M/square-ood-all-e30.json
