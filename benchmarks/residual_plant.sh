@@ -513,7 +513,8 @@ $V/python benchmarks/region_table.py "square=$M/square-box-variants-e30.json+$M/
   "malis7,ood=$M/malis7-ood-variants-e30.json+$M/malis7-ood-residual-e30.json"
 
 # 25 Dec 2026: the in-box maps with every variant of the family (27 on the square, 33 on
-# tahri6 and malis7), 30 fresh episodes per cell; 810, 1211 and 1269 s with two workers.
+# tahri6 and malis7), 30 fresh episodes per cell; 810, 1211 and 1269 s with two workers;
+# the square's 1.5x map too (940 s).
 ALL="${AXES[box]} $E30 --variants all --select-episodes 50"
 $V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic \
   --controller points/current/constant $ALL --json $M/square-box-all-e30.json
@@ -522,8 +523,8 @@ for tb in "Tahri6 it/current/constant" "Malis7 points/current/constant"; do
   $V/vsgym study robustness-learned --env vsgym/ResidualServo$t-v0 --policies analytic \
     --controller $base --depth-imbalance 0.25 $ALL --json $M/${t,,}-box-all-e30.json
 done
-$V/python benchmarks/region_table.py "square=$M/square-box-all-e30.json" \
-  "tahri6=$M/tahri6-box-all-e30.json" "malis7=$M/malis7-box-all-e30.json"
 $V/vsgym study robustness-learned --env vsgym/ResidualServo-v0 --policies analytic \
   --controller points/current/constant --env-kwargs error_scale=1.5 ${AXES[ood]} $E30 \
   --variants all --select-episodes 50 --json $M/square-ood-all-e30.json
+$V/python benchmarks/region_table.py "square=$M/square-box-all-e30.json" \
+  "tahri6=$M/tahri6-box-all-e30.json" "malis7=$M/malis7-box-all-e30.json"

@@ -215,7 +215,12 @@ class _Intrinsics:
 
     def _in_image(self, uv: Pixels) -> Mask:
         with np.errstate(invalid="ignore"):  # NaN pixels are outside
-            return ((uv >= 0) & (uv <= self._image_size)).all(axis=-1)
+            return self._inside(uv)
+
+    def _inside(self, uv: Pixels) -> Mask:
+        """``_in_image`` of pixels without NaN (no error state to silence)."""
+        inside = (uv >= 0) & (uv <= self._image_size)
+        return inside[..., 0] & inside[..., 1]
 
     # --- zoom -------------------------------------------------------------------------
     def with_focal(self, f: float):
@@ -301,8 +306,7 @@ class _Intrinsics:
         m, valid = self._project_normalized(X)
         uv = self._to_pixels(m)
         if all_true(valid):  # no NaN pixel: _in_image without its error state
-            inside = (uv >= 0) & (uv <= self._image_size)
-            return uv, inside[..., 0] & inside[..., 1]
+            return uv, self._inside(uv)
         return uv, valid & self._in_image(uv)
 
     def depth(self, X: Points3) -> FloatArray:

@@ -183,13 +183,13 @@ def rotation_vector(R: FloatArray) -> FloatArray:
     """The rotation vector theta*u (3,) of one (3, 3) rotation matrix, theta in [0, pi].
 
     atan2(sin, cos) of the angle on Python floats, a tenth of scipy's cost; near pi,
-    where the axis is no longer the skew part's, scipy's ``as_rotvec``.
+    where the axis is no longer the skew part's, scipy's ``as_rotvec`` (its bits, on floats).
     """
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
     a, b, c = r21 - r12, r02 - r20, r10 - r01  # 2 sin(theta) u
     cos = 0.5 * ((r00 + r11 + r22) - 1.0)
     if cos < -0.9:
-        return rotation_from_matrix(R).as_rotvec()
+        return rotation_vector_from_quaternion(quaternion_from_matrix(R))  # scipy's bits
     s2 = math.sqrt(a * a + b * b + c * c)  # 2 sin(theta)
     if s2 == 0.0:
         return np.zeros(3)
