@@ -17,11 +17,14 @@ for env in PinholeServo FisheyeServo ZoomServo; do
       --eval-freq 100000 --eval-episodes 20 --save-freq 250000 --no-progress
   done
 done
+# the hard variant under the reward contract (25 Dec 2026; 8-10 min a seed beside other
+# jobs), its best seed shipped as training/models/hard-ppo.zip
 for seed in 0 1 2; do
   $V/vsgym train --env vsgym/PinholeServoHard-v0 --algo ppo --vec batched --seed $seed \
-    --timesteps 2000000 --log-folder runs/rl --eval-freq 100000 --eval-episodes 20 \
+    --timesteps 2000000 --log-folder runs/rl-hard --eval-freq 100000 --eval-episodes 20 \
     --save-freq 250000 --no-progress
 done
+$V/python benchmarks/ship_model.py runs/rl-hard/ppo/vsgym-PinholeServoHard-v0_{1,2,3} --name hard-ppo
 # off-policy: 16 batched sub-envs, 4 gradient steps per 16 transitions
 for algo in sac tqc; do
   $V/vsgym train --env vsgym/PinholeServo-v0 --algo $algo --vec batched --n-envs 16 --seed 0 \

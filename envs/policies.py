@@ -437,8 +437,8 @@ class ModelPolicy:
     ``<model>.json`` beside the zip, as the shipped models and ``vsgym train`` runs have,
     or in ``args.yml`` of its run folder), else the one the zip's saved data tells
     (``vsgym.training.algorithms.algorithm_of_model``). A model trained with
-    ``normalize: true`` sees its observations normalized with the ``VecNormalize``
-    statistics saved beside it (``<zip stem>_vecnormalize.pkl``).
+    ``normalize: true`` sees its observations normalized with the statistics stored in
+    its zip (``vsgym.training.agents``; older runs: ``<zip stem>_vecnormalize.pkl``).
 
     Args:
         model: path of an SB3 model zip.
@@ -459,7 +459,8 @@ class ModelPolicy:
     ) -> None:
         path = Path(model)
         if not path.is_file():
-            raise FileNotFoundError(f"no {self.name} model at {path}")
+            kind = "" if self.name == "model" else f"{self.name} "
+            raise FileNotFoundError(f"no {kind}model file at {path}")
         self.path = path
         self.deterministic = deterministic
         self.threads = None if threads is None else positive_int("threads", threads)
@@ -526,7 +527,7 @@ class ModelPolicy:
         """The model's action for ``obs`` (normalized as in training, where it was)."""
         model = self.model
         if self._norm is not None:
-            obs = self._norm.normalize_obs(obs)
+            obs = self._norm.normalize(obs)
         action, _ = model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32)
 

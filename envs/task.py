@@ -6,8 +6,9 @@ A task is what an episode asks of the camera, independent of how the camera meas
 - ``ServoTask``: bring the camera back to the goal pose in front of a static target,
   from a random displacement of it, with a nominal model whose calibration and depth
   errors are drawn per episode (``ErrorModel``); reward ``servo_reward``: progress of the
-  log of the feature error, -0.01 per step, +10 on success, and a failure cost bounded so that
-  quitting never pays.
+  log of the feature error, -0.01 per step, a success reward and a failure cost bounded so
+  that every success returns more than every failure from the same start and quitting never
+  pays (the reward contract, ``servo_reward``).
 - ``MovingTargetTask``: the same target moving on a smooth random trajectory (bounded
   speed and acceleration, occasional direction changes, seeded); the camera must track
   the goal, which moves with the target.
@@ -76,8 +77,8 @@ PROGRESS_FLOOR = 1e-3
 """Added to the feature error under the log: about 0.1 px on a 128 px image."""
 TIME_COST = 0.01
 """Reward lost per step."""
-SUCCESS_REWARD = 10.0
-"""Reward of a success."""
+SUCCESS_MARGIN = 10.0
+"""The least a success returns above any failure from the same start."""
 MAX_FEATURE_ERROR = 2.0
 """The largest feature error (``feature_error`` with no point in view)."""
 TARGET_SCALE_LEVELS = 9
@@ -261,6 +262,9 @@ def progress_potential(error):
 
 PROGRESS_RANGE = float(progress_potential(0.0) - progress_potential(MAX_FEATURE_ERROR))
 """The most the progress can sum to over any stretch of an episode (about 22.8)."""
+SUCCESS_REWARD = SUCCESS_MARGIN + PROGRESS_RANGE
+"""Reward of a success (about 32.8): more than the progress of any other episode from the
+same start can make up, so that a success outranks an episode cut at the horizon."""
 
 
 def failure_cost(steps_left, failure_penalty: float = 10.0):
@@ -285,13 +289,19 @@ def servo_reward(previous_error, error, success, failed, steps_left, failure_pen
       over an episode it sums to the potential's change, whatever the path, so it cannot
       be farmed;
     - ``time``: ``-TIME_COST`` per step;
-    - ``success``: ``+SUCCESS_REWARD`` on success;
+    - ``success``: ``+SUCCESS_REWARD`` on success (about 32.8);
     - ``failure``: ``-failure_cost(steps_left, failure_penalty)`` on a lost point or a joint
       limit (the episode ends there).
 
-    Quitting never pays: from step t, any episode that carries on without failing returns
-    at least ``-PROGRESS_RANGE - TIME_COST * steps_left`` beside the potential it starts
-    from, more than a failure at step t + 1 returns.
+    **The reward contract**: from the same start, every episode that ends in success returns
+    at least ``SUCCESS_MARGIN`` more than every episode that fails (a lost point, a joint
+    limit, or the horizon reached without success), and quitting never pays. The progress
+    of two episodes from one start differs by at most ``PROGRESS_RANGE`` (the potentials of
+    their last errors); a success adds ``SUCCESS_REWARD`` = ``SUCCESS_MARGIN +
+    PROGRESS_RANGE`` and pays the time cost of at most ``horizon`` steps, as much as an
+    episode cut at the horizon pays, while a lost point or a joint limit at step t costs
+    ``failure_cost(horizon - t)``, which holds the time cost of the steps left and more than
+    carrying on without failing could ever lose.
 
     (A linear potential, 10 or 100 x the feature error, gave PPO 0 % success in 300k
     steps on ``PinholeServo-v0``; this one 50/50 held-out episodes.)

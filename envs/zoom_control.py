@@ -63,6 +63,11 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 _PRECISION_UNIT = 1e-4
 _MAX_PRECISION_COST = 1.0  # per step: 3 px at f_min, far beyond any sound detection
 _MAX_STEP_COST = _MAX_PRECISION_COST + 0.1 + 0.01
+"""The largest step cost before it is spread over the horizon (precision, lost, time)."""
+ZOOM_SUCCESS_REWARD = 10.0
+"""Reward of a success at the horizon: above what the step costs of an episode (at most
+1.11 in all) and the final term of a failure (at most 0) can give a failure."""
+_FINAL_RANGE = 4.0  # the final term lies in [-2, 2]
 
 
 class ZoomTask(ServoTask):
@@ -82,10 +87,10 @@ class ZoomTask(ServoTask):
     def failure_cost(self, steps_left: int) -> float:
         """A joint limit's cost: more than carrying on to the horizon could ever cost.
 
-        ``failure_penalty`` + the largest step cost (precision 1, lost 0.1, time 0.01) per
-        step left + the range of the final term (4).
+        ``failure_penalty`` + the largest step cost of the steps left (each at most 1.11 /
+        horizon) + the range of the final term (4).
         """
-        return self.failure_penalty + _MAX_STEP_COST * steps_left + 4.0
+        return self.failure_penalty + _MAX_STEP_COST * steps_left / self.horizon + _FINAL_RANGE
 
     @staticmethod
     def detection_error_px(state: StepState) -> float:
@@ -110,11 +115,14 @@ class ZoomTask(ServoTask):
         limit = state.joint_limit
         det_err = self.detection_error_px(state)
         precision = det_err / camera.f / _PRECISION_UNIT if visible.any() else 0.0
+        per_step = 1.0 / self.horizon  # the step costs are an average over the episode
+        success = bool(at_horizon and visible.all() and within and not limit)
         terms = {
-            "precision": -min(0.01 * precision, _MAX_PRECISION_COST),
-            "lost": -0.1 * float(np.mean(~visible)),
-            "time": 0.0 if within else -0.01,
+            "precision": -min(0.01 * precision, _MAX_PRECISION_COST) * per_step,
+            "lost": -0.1 * float(np.mean(~visible)) * per_step,
+            "time": 0.0 if within else -0.01 * per_step,
             "final": 0.0,
+            "success": ZOOM_SUCCESS_REWARD if success else 0.0,
             "failure": -self.failure_cost(self.horizon - state.steps) if limit else 0.0,
         }
         if at_horizon:
@@ -122,7 +130,6 @@ class ZoomTask(ServoTask):
             terms["final"] = (
                 float(np.clip(-np.log10(max(ratio, 1e-12)), -2, 2)) if visible.all() else -2.0
             )
-        success = bool(at_horizon and visible.all() and within and not limit)
         reason = "success" if success else "joint_limit" if limit else None
         fe = feature_error(m.uv, visible, state.uv_star, camera)
         # the horizon ends the task (final term, verdict): terminated, not a time limit
@@ -322,21 +329,25 @@ class ZoomControlEnv(ServoEnv):
     the invariant error, / 3), the mean apparent disc diameter (log2(d / 8 px) / 3), the
     elapsed time (-1 at the start, 1 at the horizon) and the last zoom action.
 
-    **Reward**, per step (each term in ``info["reward_terms"]``):
+    **Reward** (each term in ``info["reward_terms"]``). Step costs, each divided by the
+    horizon (over an episode they average, and sum to at most 1.11):
         - ``precision``: -0.01 x the mean detection error of the visible points in
           normalized image units (pixels / f, i.e. radians), per 1e-4 rad (0.1 px at
-          f = 1000 px). It rewards zooming in: a centroid error of a fraction of a pixel
-          is smaller, in the scene, at a long focal.
+          f = 1000 px), capped at 1. It rewards zooming in: a centroid error of a fraction
+          of a pixel is smaller, in the scene, at a long focal.
         - ``lost``: -0.1 x the fraction of points not detected.
         - ``time``: -0.01 while the camera is outside the success tolerance.
-        - ``final``, at the horizon: the final positioning accuracy,
-          -log10(max(translation error / ``success_translation``, rotation error /
-          ``success_rotation``)) clipped to [-2, 2]; -2 if a point is lost then.
-        - ``failure`` when a joint reaches its limit (the episode ends):
-          ``failure_penalty`` (10) + 1.11 per step left + 4, more than carrying on to the
-          horizon can cost (the precision term is capped at 1 per step), so that quitting
-          never pays.
-        No term names a target size: the agent finds the trade-off itself.
+    At the horizon:
+        - ``final``: the final positioning accuracy, -log10(max(translation error /
+          ``success_translation``, rotation error / ``success_rotation``)) clipped to
+          [-2, 2]; -2 if a point is lost then (at most 0 unless the episode succeeds).
+        - ``success``: +10 on success.
+    And ``failure`` when a joint reaches its limit (the episode ends): ``failure_penalty``
+    (10) + 1.11 x the steps left / horizon + 4, more than carrying on to the horizon can
+    cost.
+    **The reward contract**: from the same start, every success returns more than every
+    failure (by at least 10 - 1.11), and quitting never pays. No term names a target size:
+    the agent finds the trade-off itself.
 
     **Episode**: ``horizon`` steps of 1/30 s (terminated there, with the final term and
     the verdict; the elapsed time is in the observation), from a start drawn as in

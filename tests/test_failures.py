@@ -15,6 +15,7 @@ training resume truncation is tested in tests/training/test_train.py.
 
 import json
 import os
+import pickle
 import re
 import signal
 import stat
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from vsgym.cli import main
 from vsgym.io import OutputError, check_output, to_jsonable, write_json
@@ -126,6 +128,49 @@ def test_a_symlink_is_written_through_to_its_target(tmp_path):
     assert dangling.is_symlink() and json.loads((tmp_path / "results" / "new.json").read_text())
 
 
+def test_a_replaced_file_keeps_its_mode_and_owner(tmp_path):
+    private = tmp_path / "private.json"
+    private.write_text("{}")
+    private.chmod(0o600)
+    write_json(private, {"a": 1})
+    assert stat.S_IMODE(private.stat().st_mode) == 0o600
+    target = tmp_path / "target.json"  # through a symlink: the target keeps its own
+    target.write_text("{}")
+    target.chmod(0o640)
+    (tmp_path / "link.json").symlink_to(target)
+    write_json(tmp_path / "link.json", [1])
+    assert stat.S_IMODE(target.stat().st_mode) == 0o640 and json.loads(target.read_text()) == [1]
+    new = tmp_path / "new.json"
+    umask = os.umask(0o022)
+    try:
+        write_json(new, 1)
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(new.stat().st_mode) == 0o644  # a new file: 0666 & ~umask
+    if os.geteuid() == 0:  # another owner's file stays theirs (only root can give it)
+        theirs = tmp_path / "theirs.json"
+        theirs.write_text("{}")
+        os.chown(theirs, 1234, 5678)
+        write_json(theirs, {"b": 2})
+        st = theirs.stat()
+        assert (st.st_uid, st.st_gid) == (1234, 5678) and json.loads(theirs.read_text()) == {"b": 2}
+
+
+def test_a_killed_writes_temporary_file_is_removed_by_the_next_write(tmp_path):
+    out = tmp_path / "out.json"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    stale = tmp_path / f".out.json.{dead.stdout.strip()}.abc123.tmp.json"
+    stale.write_text('{"half": ')
+    live = tmp_path / f".out.json.{os.getpid()}.def456.tmp.json"  # a concurrent write
+    live.write_text("{")
+    other = tmp_path / ".other.json.1.x.tmp.json"  # another output's
+    other.write_text("{")
+    write_json(out, {"whole": True})
+    assert not stale.exists() and live.exists() and other.exists()
+    assert json.loads(out.read_text()) == {"whole": True}
+
+
 def test_unwritable_outputs_exit_2_before_any_work(tmp_path, capsys):
     if os.geteuid() != 0:
         pytest.skip("mknod of a device needs root (CI runs as root)")
@@ -154,10 +199,24 @@ def test_unwritable_outputs_exit_2_before_any_work(tmp_path, capsys):
     assert "is not a folder" in capsys.readouterr().err
 
 
-def test_a_full_disk_is_one_line_and_exit_2(capsys):
+def test_a_full_disk_is_one_line_and_exit_2(capsys, tmp_path, monkeypatch):
     assert exit_code(["servo", "--max-iter", "5", "--json", "/dev/full"]) == 2
     err = capsys.readouterr().err
-    assert "No space left on device" in err and err.count("\n") == 1
+    assert "No space left on device (writing /dev/full)" in err and err.count("\n") == 1
+    # the disk full when the first task is stored: one line naming the file, and no empty
+    # task folder left behind
+    import errno
+
+    import vsgym.taskstore
+
+    def full(result, path):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(vsgym.taskstore, "dump_result", full)
+    assert exit_code([*STUDY, "--runs", "4", "--json", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device (writing " in err and ".r.json.tasks" in err, err
+    assert not (tmp_path / ".r.json.tasks").exists() and not (tmp_path / "r.json").exists()
 
 
 def test_nan_statistics_are_written_as_null(tmp_path):
@@ -220,6 +279,7 @@ def test_sigterm_and_ctrl_c_stop_every_worker_with_one_line(tmp_path, sig, code)
 
 
 def test_sigterm_in_training_saves_a_checkpoint_and_exits_143(tmp_path, tiny_ppo):
+    """SIGTERM: a checkpoint, exit 143, and a continue command that resumes the same run."""
     pytest.importorskip("stable_baselines3")
     from vsgym.training.train import latest_checkpoint
 
@@ -227,7 +287,8 @@ def test_sigterm_in_training_saves_a_checkpoint_and_exits_143(tmp_path, tiny_ppo
     argv = ["train", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--timesteps",
             "1000000", "--log-folder", str(logs), "--hyperparams", str(tiny_ppo),
             "--env-kwargs", "control=kinematic", "max_episode_steps=40", "--save-freq", "64",
-            "--eval-freq", "1000000", "--no-progress"]  # fmt: skip
+            "--eval-freq", "1000000", "--eval-episodes", "1", "--final-episodes", "0",
+            "--vec", "batched", "--n-envs", "4", "--no-progress"]  # fmt: skip
     proc = subprocess.Popen(CLI + argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
     try:
@@ -238,6 +299,27 @@ def test_sigterm_in_training_saves_a_checkpoint_and_exits_143(tmp_path, tiny_ppo
         proc.kill()
     assert proc.returncode == 143, err
     assert b"interrupted: a checkpoint was saved" in err and b"Traceback" not in err
+    continue_with = err.decode().split("continue with: ")[1].strip()
+    assert continue_with == f"vsgym train --resume {run_dir}"  # every argument is recorded
+    steps = latest_checkpoint(run_dir)[0]
+    # the command as printed (plus a new budget), in this process: the recorded run goes on
+    assert exit_code_or_zero([*continue_with.split()[1:], "--timesteps", str(steps + 64)]) == 0
+    resumed = yaml.safe_load((run_dir / "args-resume-1.yml").read_text())
+    assert (resumed["vec"], resumed["eval_freq"], resumed["eval_episodes"]) == (
+        "batched", 1000000, 1
+    )
+    assert resumed["final_episodes"] == 0 and resumed["n_envs"] is None
+    # an argument that differs from the record is refused, naming it
+    code = exit_code(["train", "--resume", str(run_dir), "--vec", "pybullet",
+                      "--timesteps", str(steps + 128)])  # fmt: skip
+    assert code == 2
+
+
+def exit_code_or_zero(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
 
 
 def test_a_frozen_worker_is_killed_at_the_task_timeout_and_its_task_retried(
@@ -277,19 +359,37 @@ def test_a_study_killed_with_sigkill_resumes_to_the_identical_json(tmp_path, cap
         CLI + argv + ["--json", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
     try:
-        wait_for(lambda: len(list(store.glob("*.pkl"))) >= 3, 60, "three tasks stored")
+        wait_for(lambda: len(list(store.glob("*.npz"))) >= 3, 60, "three tasks stored")
     finally:
         proc.kill()
         proc.wait()
     assert not killed.exists()
-    done = len(list(store.glob("*.pkl")))
+    done = len(list(store.glob("*.npz")))
     assert done < 24  # killed mid-study
+    # a planted pickle, in place of a stored task and beside them, is never loaded
+    marker = tmp_path / "code-ran"
+    planted = pickle.dumps(_Planted(str(marker)))
+    victim = sorted(store.glob("*.npz"))[0]
+    victim.write_bytes(planted)
+    (store / (victim.stem + ".pkl")).write_bytes(planted)
     assert main(argv + ["--json", str(killed), "--resume"]) == 0
-    assert f"resume: {done} of 24 tasks already done" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"resume: {done - 1} of 24 tasks already done" in err and "unreadable" in err
+    assert not marker.exists()
     assert not store.exists()  # complete: the stored tasks are gone
     fresh = tmp_path / "fresh.json"
     assert main(argv + ["--json", str(fresh)]) == 0
     assert without_timing(killed) == without_timing(fresh)
+
+
+class _Planted:
+    """A pickle that would create a file when loaded: what a planted task file can do."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
 
 
 def test_resume_needs_an_output_to_store_tasks_beside(capsys):
@@ -320,6 +420,47 @@ def test_bad_configuration_exits_2_before_any_task(tmp_path, capsys):
     assert "--features invariant on --target square" in err and "retrying" not in err
     assert exit_code(STUDY + ["--runs", "8", "--runs-per-task", "0"]) == 2
     assert "--runs-per-task must be > 0" in capsys.readouterr().err
+
+
+def test_bad_training_input_is_one_line_and_exit_2_with_no_run_left(tmp_path, capsys, tiny_ppo):
+    """Arguments the env takes but cannot start from, a folder as a hyperparameter file,
+    a truncated statistics file on resume, a tilt cap past the sphere, an empty output."""
+    pytest.importorskip("stable_baselines3")
+    logs = tmp_path / "logs"
+    base = ["train", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo", "--log-folder",
+            str(logs), "--hyperparams", str(tiny_ppo), "--no-progress"]  # fmt: skip
+    for extra, message in (
+        (["--env-kwargs", "focal=1e308"], "no reachable start pose"),
+        (["--hyperparams", str(tmp_path)], "is a folder, not a yml file"),
+    ):
+        assert exit_code(base + extra) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not (logs / "ppo").exists()  # no run folder to count as the latest run
+    # a normalized run whose statistics file was cut short: resume says so in one line
+    argv = base + ["--timesteps", "64", "--save-freq", "64", "--eval-freq", "64",
+                   "--eval-episodes", "1", "--final-episodes", "0", "--env-kwargs",
+                   "control=kinematic", "horizon=20", "--set", "normalize=true"]  # fmt: skip
+    assert main(argv) == 0
+    run_dir = logs / "ppo" / "vsgym-PinholeServo-v0_1"
+    stats = run_dir / "checkpoints" / "model_64_steps_vecnormalize.pkl"
+    stats.write_bytes(stats.read_bytes()[:40])
+    assert exit_code(["train", "--resume", str(run_dir), "--timesteps", "128"]) == 2
+    err = capsys.readouterr().err
+    assert "is unreadable" in err and err.count("\n") == 1, err
+    assert exit_code(["study", "convergence", "--runs", "4", "--max-tilt", "1e9"]) == 2
+    assert "at most 180" in capsys.readouterr().err
+    assert exit_code(["servo", "--max-iter", "2", "--json", ""]) == 2
+    assert "an empty path" in capsys.readouterr().err
+
+
+def test_a_missing_extra_is_one_line_naming_it(tmp_path, monkeypatch, capsys):
+    """Without the [train] extra (torch shadowed): one line and exit 2, no traceback."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(sys.modules, "torch", None)  # import torch: ModuleNotFoundError
+    assert exit_code(["train", "--env", "vsgym/PinholeServo-v0", "--algo", "ppo"]) == 2
+    err = capsys.readouterr().err
+    assert "needs the [train] extra" in err and err.count("\n") == 1, err
 
 
 def test_a_malformed_hyperparameter_file_is_one_line_and_exit_2(tmp_path, capsys):

@@ -224,18 +224,29 @@ def normalization_file(path: str | os.PathLike) -> Path:
 
 
 def load_normalization(path: str | os.PathLike):
-    """The observation normalization of a model zip, or None where it has no statistics.
+    """The observation normalization of a model zip, or None where it has none.
+
+    The statistics stored in the zip (``vsgym.training.agents.NORMALIZATION_ENTRY``, JSON),
+    else those of the ``VecNormalize`` file older runs saved beside it
+    (``normalization_file``; a pickle, which runs code: trust its source).
 
     Returns:
-        SB3's ``VecNormalize`` of the training run (without its env), frozen
-        (``training=False``): ``normalize_obs(obs)`` gives what the model was trained on.
+        A ``vsgym.training.agents.ObservationNormalization``: ``normalize(obs)`` gives what
+        the model was trained on.
+
+    Raises:
+        ValueError: malformed statistics in the zip.
     """
     import pickle
 
+    from vsgym.training.agents import ObservationNormalization, embedded_normalization
+
+    inside = embedded_normalization(path)
+    if inside is not None:
+        return inside
     stats = normalization_file(path)
     if not stats.is_file():
         return None
     with open(stats, "rb") as fh:
         norm = pickle.load(fh)  # the run's own file, as SB3's VecNormalize.load reads it
-    norm.training = False
-    return norm
+    return ObservationNormalization.of_vec_normalize(norm)

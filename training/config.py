@@ -125,13 +125,15 @@ class _Common:
     """The hyperparameters of every algorithm.
 
     ``normalize`` (rl-zoo3's key) wraps the training envs in SB3's ``VecNormalize``
-    (observations and rewards, with the algorithm's ``gamma``); its statistics are saved
-    beside every model zip (``<zip stem>_vecnormalize.pkl``), and the model's evaluations
-    and ``ModelPolicy`` normalize observations with them. A mapping (rl-zoo3's form) sets
-    ``VecNormalize``'s ``norm_obs``, ``norm_reward`` and ``epsilon``. The feature servo
-    recipe uses ``{epsilon: 1.0e-4}``: the reference pixels are constant in training, and
-    with the default 1e-8 a sub-pixel detector bias at test time becomes a 1e4x input
-    shift (0/100 successes on detected features); 1e-4 caps the scale at 100x.
+    (observations and rewards, with the algorithm's ``gamma``); the observation statistics
+    are stored in every model zip (``vsgym.training.agents``; the whole ``VecNormalize``
+    beside it as ``<zip stem>_vecnormalize.pkl`` for ``--resume``), and the model's
+    evaluations, ``ModelPolicy`` and ``load_agent`` normalize observations with them. A
+    mapping (rl-zoo3's form) sets ``VecNormalize``'s ``norm_obs``, ``norm_reward`` and
+    ``epsilon``. The feature servo recipe uses ``{epsilon: 1.0e-4}``: the reference pixels
+    are constant in training, and with the default 1e-8 a sub-pixel detector bias at test
+    time becomes a 1e4x input shift (0/100 successes on detected features); 1e-4 caps the
+    scale at 100x.
     """
 
     n_timesteps: int = _kind("int+", 100_000)
@@ -333,6 +335,8 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None):
     import yaml
 
     path = Path(path) if path is not None else hyperparams_file(algo)
+    if path.is_dir():
+        raise ValueError(f"hyperparameter file {str(path)!r} is a folder, not a yml file")
     if not path.is_file():
         raise ValueError(f"hyperparameter file {str(path)!r} does not exist")
     with open(path, encoding="utf-8") as fh:

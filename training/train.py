@@ -13,7 +13,10 @@ replaced by ``-``, ``n`` one more than the last run of that env and algo)::
                         return, final errors, wall time) and the wall time of each
                         invocation (``segments``): ``vsgym plot`` draws it
     best_model.zip      the model of the best evaluation: success rate, then mean return
-    model.zip           the final model
+    model.zip           the final model (each zip holds its observation statistics:
+                        ``vsgym.training.agents``; ``<stem>_vecnormalize.pkl`` beside it)
+    <env-name>/config.yml, vecnormalize.pkl   rl-zoo3's layout for the best model:
+                        ``python -m rl_zoo3.enjoy ... --load-best`` normalizes with them
     best_model.json, model.json   their records (``write_records``): env id, algorithm,
                         command, budget, wall time, evaluations, hyperparameters
     final_evaluation.json   the best model on the test seeds (``final_evaluation``), where
@@ -185,32 +188,43 @@ def _append_command(run_dir: Path, command: str) -> None:
     atomic_write(path, write)
 
 
-def _truncate_logs(run_dir: Path, steps: int, n_envs: int) -> dict[int, float]:
+def _truncate_logs(run_dir: Path, steps: int, n_envs: int) -> dict[int | str, float]:
     """Drop what a killed run logged after its checkpoint at ``steps`` (module docstring).
 
     Returns:
-        The ``t_start`` of each rank's monitor file, for its resumed Monitor.
+        The ``t_start`` of each rank's monitor file (and of ``BATCHED_MONITOR``), for its
+        resumed monitor.
     """
     import json
 
     per_env = steps // n_envs  # every env stepped num_timesteps / n_envs times
-    starts: dict[int, float] = {}
+    counts = run_dir / "checkpoints" / f"model_{steps}_steps.monitor.json"
+    batched_rows = (
+        json.loads(counts.read_text(encoding="utf-8")).get(BATCHED_MONITOR)
+        if counts.is_file()
+        else None
+    )
+    starts: dict[int | str, float] = {}
     for path in sorted((run_dir / "monitor").glob("*.monitor.csv")):
         lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
         if len(lines) < 2 or not lines[0].startswith("#"):
             continue
-        kept, total = lines[:2], 0
-        columns = lines[1].strip().split(",")
-        for line in lines[2:]:
-            total += int(float(dict(zip(columns, line.strip().split(",")))["l"]))
-            if total > per_env:
-                break
-            kept.append(line)
+        if path.name == BATCHED_MONITOR:  # every sub-env's episodes: the checkpoint's count
+            kept = lines[: 2 + (len(lines) - 2 if batched_rows is None else batched_rows)]
+        else:  # one env's episodes, in order: those that ended by its share of the steps
+            kept, total = lines[:2], 0
+            columns = lines[1].strip().split(",")
+            for line in lines[2:]:
+                total += int(float(dict(zip(columns, line.strip().split(",")))["l"]))
+                if total > per_env:
+                    break
+                kept.append(line)
         if len(kept) < len(lines):
             atomic_write(path, lambda tmp, kept=kept: Path(tmp).write_text("".join(kept)))
         rank = path.name.split(".")[0]
-        if rank.isdigit():
-            starts[int(rank)] = float(json.loads(lines[0][1:])["t_start"])
+        if rank.isdigit() or path.name == BATCHED_MONITOR:
+            key = int(rank) if rank.isdigit() else BATCHED_MONITOR
+            starts[key] = float(json.loads(lines[0][1:])["t_start"])
     record = run_dir / "evaluations.json"
     if record.is_file():
         evaluations = json.loads(record.read_text(encoding="utf-8"))
@@ -264,13 +278,43 @@ def _logger(run_dir: Path, name: str, purge_step: int | None, verbose: int):
 def _save_model(model: Any, path: Path) -> Path:
     """Save the ``VecNormalize`` statistics (where the run has them), then the model zip.
 
-    Each atomically, so a model zip that exists always has its statistics beside it
-    (``normalization_file``).
+    Each atomically. The zip holds its observation statistics itself (JSON,
+    ``vsgym.training.agents``: what evaluation and ``load_agent`` read); the
+    ``VecNormalize`` file beside it (``normalization_file``) keeps the whole state,
+    reward statistics included, for ``--resume``.
     """
+    from vsgym.training.agents import ObservationNormalization, embed_normalization
+
     norm = model.get_vec_normalize_env()
     if norm is not None:
         atomic_write(normalization_file(path), lambda tmp: norm.save(tmp))
-    return atomic_write(path, lambda tmp: model.save(tmp))
+    obs_norm = None if norm is None else ObservationNormalization.of_vec_normalize(norm)
+
+    def write(tmp: str) -> None:
+        model.save(tmp)
+        if obs_norm is not None:
+            embed_normalization(tmp, obs_norm)
+
+    return atomic_write(path, write)
+
+
+def _zoo_stats(run_dir: Path, env_id: str) -> None:
+    """rl-zoo3's layout beside ``best_model.zip``, for ``python -m rl_zoo3.enjoy --load-best``.
+
+    enjoy reads ``<run>/<env folder>/config.yml`` (the run's hyperparameters, whose
+    ``normalize`` tells it to normalize) and ``vecnormalize.pkl`` there: the best model's
+    statistics. Without them it would run a normalized model on raw observations.
+    """
+    folder = run_dir / run_dir_name(env_id)
+    folder.mkdir(exist_ok=True)
+    config = (run_dir / "config.yml").read_bytes()
+    atomic_write(folder / "config.yml", lambda tmp: Path(tmp).write_bytes(config))
+    stats = normalization_file(run_dir / "best_model.zip")
+    if stats.is_file():
+        data = stats.read_bytes()
+        atomic_write(folder / "vecnormalize.pkl", lambda tmp: Path(tmp).write_bytes(data))
+    else:
+        (folder / "vecnormalize.pkl").unlink(missing_ok=True)
 
 
 def _save_checkpoint(model: Any, folder: Path) -> Path:
@@ -284,7 +328,29 @@ def _save_checkpoint(model: Any, folder: Path) -> Path:
             folder / f"model_replay_buffer_{steps}_steps.pkl",
             lambda tmp: model.save_replay_buffer(tmp),
         )
+    rows = _batched_monitor_rows(model)
+    if rows is not None:  # where a resume cuts the one file of every sub-env
+        write_json(folder / f"model_{steps}_steps.monitor.json", {BATCHED_MONITOR: rows})
     return _save_model(model, folder / f"model_{steps}_steps.zip")
+
+
+BATCHED_MONITOR = "batched.monitor.csv"
+"""The monitor file of a ``--vec batched`` run: the episodes of every sub-env, in order."""
+
+
+def _batched_monitor_rows(model: Any) -> int | None:
+    """Episodes written so far to the batched run's monitor file (None: not such a run)."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    env = model.get_env()
+    while env is not None:
+        writer = getattr(env, "results_writer", None) if isinstance(env, VecMonitor) else None
+        if writer is not None:
+            writer.file_handler.flush()
+            with open(writer.file_handler.name, encoding="utf-8") as fh:
+                return sum(1 for _ in fh) - 2  # the JSON header and the column names
+        env = getattr(env, "venv", None)
+    return None
 
 
 def _better(record: Mapping[str, Any], best: Mapping[str, Any] | None) -> bool:
@@ -353,6 +419,7 @@ def evaluate_model(model: Any, env: Any, episodes: int, seed: int) -> dict[str, 
 
 def _callbacks(
     run_dir: Path,
+    env_id: str,
     eval_env: Any,
     save_freq: int,
     eval_freq: int,
@@ -406,6 +473,7 @@ def _callbacks(
             if _better(record, self.best):
                 self.best = record
                 _save_model(self.model, run_dir / "best_model.zip")
+                _zoo_stats(run_dir, env_id)
                 evaluations["best"] = record
                 on_best()
             write_json(run_dir / "evaluations.json", evaluations)
@@ -580,6 +648,47 @@ def final_evaluation(
     return summary
 
 
+RUN_DEFAULTS: dict[str, Any] = {
+    "eval_freq": 10_000,
+    "eval_episodes": 10,
+    "save_freq": 10_000,
+    "final_episodes": 0,
+    "vec": "pybullet",
+}
+"""``train``'s run arguments where a new run leaves them None (a resumed run keeps its own)."""
+
+
+def _check_run_arguments(
+    timesteps, n_envs, eval_freq, eval_episodes, save_freq, final_episodes, vec, seed
+) -> None:
+    """The run arguments' types and ranges (None: not given)."""
+    for name, value in (
+        ("timesteps", timesteps),
+        ("n_envs", n_envs),
+        ("eval_freq", eval_freq),
+        ("eval_episodes", eval_episodes),
+        ("save_freq", save_freq),
+    ):
+        if value is not None and (
+            not isinstance(value, int) or isinstance(value, bool) or value <= 0
+        ):
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if eval_episodes is not None and eval_episodes > TEST_SEED - EVAL_SEED:
+        raise ValueError(
+            f"eval_episodes must be at most {TEST_SEED - EVAL_SEED} (its seeds stay below the "
+            f"test seeds {TEST_SEED}+), got {eval_episodes}"
+        )
+    if final_episodes is not None and (
+        not isinstance(final_episodes, int) or isinstance(final_episodes, bool)
+        or final_episodes < 0
+    ):  # fmt: skip
+        raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
+    if vec is not None and vec not in ("pybullet", "batched"):
+        raise ValueError(f"vec must be 'pybullet' or 'batched', got {vec!r}")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+
+
 def train(
     env_id: str,
     algo: str,
@@ -590,9 +699,9 @@ def train(
     log_folder: str | os.PathLike = "logs",
     hyperparams: str | os.PathLike | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
-    eval_freq: int = 10_000,
-    eval_episodes: int = 10,
-    save_freq: int = 10_000,
+    eval_freq: int | None = None,
+    eval_episodes: int | None = None,
+    save_freq: int | None = None,
     resume: bool | str | os.PathLike = False,
     progress_bar: bool = False,
     verbose: int = 0,
@@ -601,8 +710,8 @@ def train(
     callbacks: Sequence[Any] = (),
     overrides: Mapping[str, Any] | None = None,
     run_dir: str | os.PathLike | None = None,
-    final_episodes: int = 0,
-    vec: str = "pybullet",
+    final_episodes: int | None = None,
+    vec: str | None = None,
 ) -> TrainResult:
     """Train (or resume) an SB3 agent on a vsgym env.
 
@@ -623,7 +732,9 @@ def train(
         eval_episodes: episodes per evaluation (at most ``TEST_SEED - EVAL_SEED``).
         save_freq: env steps between checkpoints.
         resume: True to continue the latest run of this env and algo, or a run folder;
-            the run keeps its config; ``timesteps``, when given, is its new total budget.
+            the run keeps its config and its recorded arguments (``args.yml``): an argument
+            left None takes the recorded value, one given must equal it;
+            ``timesteps``, when given, is its new total budget.
         progress_bar: show SB3's progress bar (tqdm and rich).
         verbose: SB3 verbosity.
         args: the parsed arguments to save as ``args.yml`` (default: this call's).
@@ -640,6 +751,9 @@ def train(
             of ``vsgym.envs.batched`` stepped together in numpy, feature servo ids only;
             the evaluations stay on the PyBullet env).
 
+    ``eval_freq``, ``eval_episodes``, ``save_freq``, ``final_episodes`` and ``vec`` left None
+    take ``RUN_DEFAULTS`` in a new run and the recorded values on resume.
+
     Returns:
         The run folder, the model, its step counter and the final evaluation.
 
@@ -654,31 +768,41 @@ def train(
         raise ValueError(f"env must be one of {', '.join(ENV_IDS + MODEL_ENV_IDS)}; got {env_id!r}")
     algo = trainable_algorithm(algo).name  # the registry's lower-case name: "PPO" is "ppo"
     cls = get_algorithm(algo).sb3_class()
-    for name, value in (
-        ("timesteps", timesteps),
-        ("n_envs", n_envs),
-        ("eval_freq", eval_freq),
-        ("eval_episodes", eval_episodes),
-        ("save_freq", save_freq),
-    ):
-        if value is not None and (
-            not isinstance(value, int) or isinstance(value, bool) or value <= 0
-        ):
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if eval_episodes > TEST_SEED - EVAL_SEED:
-        raise ValueError(
-            f"eval_episodes must be at most {TEST_SEED - EVAL_SEED} (its seeds stay below the "
-            f"test seeds {TEST_SEED}+), got {eval_episodes}"
-        )
-    if not isinstance(final_episodes, int) or isinstance(final_episodes, bool):
-        raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
-    if final_episodes < 0:
-        raise ValueError(f"final_episodes must be a non-negative integer, got {final_episodes!r}")
-    if vec not in ("pybullet", "batched"):
-        raise ValueError(f"vec must be 'pybullet' or 'batched', got {vec!r}")
-    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    _check_run_arguments(timesteps, n_envs, eval_freq, eval_episodes, save_freq,
+                         final_episodes, vec, seed)  # fmt: skip
     log_folder = Path(log_folder)
+    if resume:
+        recorded_dir = latest_run_dir(log_folder, algo, env_id) if resume is True else Path(resume)
+        if recorded_dir is not None and (recorded_dir / "args.yml").is_file():
+            recorded = _read_yaml(recorded_dir / "args.yml")
+            given = dict(eval_freq=eval_freq, eval_episodes=eval_episodes, save_freq=save_freq,
+                         final_episodes=final_episodes, vec=vec)  # fmt: skip
+            clashes = [
+                f"{name}={value!r} (the run has {recorded.get(name, RUN_DEFAULTS[name])!r})"
+                for name, value in given.items()
+                if value is not None and value != recorded.get(name, RUN_DEFAULTS[name])
+            ]
+            if clashes:
+                raise ValueError(
+                    f"a resumed run keeps its recorded arguments ({recorded_dir / 'args.yml'}); "
+                    f"these differ: {'; '.join(clashes)}"
+                )
+            eval_freq, eval_episodes, save_freq, final_episodes, vec = (
+                recorded.get(name, RUN_DEFAULTS[name]) for name in given
+            )
+    defaults = RUN_DEFAULTS
+    eval_freq = defaults["eval_freq"] if eval_freq is None else eval_freq
+    eval_episodes = defaults["eval_episodes"] if eval_episodes is None else eval_episodes
+    save_freq = defaults["save_freq"] if save_freq is None else save_freq
+    final_episodes = defaults["final_episodes"] if final_episodes is None else final_episodes
+    vec = defaults["vec"] if vec is None else vec
+    # the recorded ones too (an older record, or one edited by hand)
+    _check_run_arguments(timesteps, n_envs, eval_freq, eval_episodes, save_freq,
+                         final_episodes, vec, seed)  # fmt: skip
+    resolved = dict(eval_freq=eval_freq, eval_episodes=eval_episodes, save_freq=save_freq,
+                    final_episodes=final_episodes, vec=vec)  # fmt: skip
+    if args is not None:
+        args = {**args, **resolved}
     if args is None:
         args = {
             "env": env_id,
@@ -692,6 +816,7 @@ def train(
             "eval_freq": eval_freq,
             "eval_episodes": eval_episodes,
             "save_freq": save_freq,
+            "final_episodes": final_episodes,
             "resume": resume if isinstance(resume, bool) else str(resume),
             "vec": vec,
         }
@@ -772,12 +897,20 @@ def train(
             f"(>= {EVAL_SEED}); use a smaller seed"
         )
     # check the env arguments first: a bad one fails here, with its name, before any file
-    make_env(env_id, **config.env_kwargs).close()
+    probe = make_env(env_id, **config.env_kwargs)
+    try:  # and a reset: arguments the constructor takes can still leave no start pose
+        probe.reset(seed=train_seed)
+    except RuntimeError as exc:
+        raise ValueError(f"{env_id} with env_kwargs {config.env_kwargs}: {exc}") from None
+    finally:
+        probe.close()
     if vec == "batched":
         from vsgym.envs.sb3_vec import make_batched_vec_env
 
         batched = make_batched_vec_env(env_id, config.n_envs, seed=train_seed, **config.env_kwargs)
     t_starts = _truncate_logs(run_dir, ckpt[0], config.n_envs) if resume else {}
+    if resume and (run_dir / "best_model.zip").is_file():
+        _zoo_stats(run_dir, env_id)  # the kept best's, after the truncation
     if resume:
         _write_yaml(run_dir / f"args-resume-{n_resume}.yml", args)
     else:
@@ -798,12 +931,22 @@ def train(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if vec == "batched":
+        from stable_baselines3.common.monitor import ResultsWriter
         from stable_baselines3.common.vec_env import VecMonitor
 
-        # one monitor file for every sub-env (not rewritten by a resumed run)
+        # one monitor file for every sub-env; a resumed run appends to it, its t going on
         (run_dir / "monitor").mkdir(exist_ok=True)
-        monitor = None if resume else str(run_dir / "monitor" / "batched")
-        venv = VecMonitor(batched, filename=monitor)
+        monitor = run_dir / "monitor" / BATCHED_MONITOR
+        venv = VecMonitor(batched, filename=None if resume else str(monitor))
+        if resume:
+            if BATCHED_MONITOR in t_starts:
+                venv.t_start = t_starts[BATCHED_MONITOR]
+            new_file = not monitor.is_file()
+            venv.results_writer = ResultsWriter(
+                str(monitor),
+                header={"t_start": venv.t_start, "env_id": str(env_id)},
+                override_existing=new_file,
+            )
     else:
         venv = make_vec_env(
             make_env,
@@ -815,14 +958,21 @@ def train(
             vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
         )
     for rank, t_start in t_starts.items():  # the monitor's t goes on from its header
-        if rank < config.n_envs:
+        if isinstance(rank, int) and rank < config.n_envs and vec != "batched":
             venv.set_attr("t_start", t_start, indices=[rank])
     if config.normalize:
         from stable_baselines3.common.vec_env import VecNormalize
 
         stats = None if ckpt is None else normalization_file(ckpt[1])
         if stats is not None and stats.is_file():  # the statistics go on from there
-            venv = VecNormalize.load(str(stats), venv)
+            try:
+                venv = VecNormalize.load(str(stats), venv)
+            except Exception as exc:  # noqa: BLE001  (a truncated or foreign pickle)
+                venv.close()
+                raise ValueError(
+                    f"{stats} is unreadable ({type(exc).__name__}: {exc}): the run cannot "
+                    "resume with its normalization; start a new run"
+                ) from None
         else:
             if stats is not None:
                 warnings.warn(
@@ -903,6 +1053,7 @@ def train(
         else:
             checkpoint, evaluation = _callbacks(
                 run_dir,
+                env_id,
                 eval_env,
                 save_freq,
                 eval_freq,
@@ -922,8 +1073,9 @@ def train(
                         reset_num_timesteps=ckpt is None,
                         progress_bar=progress_bar,
                     )
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:
                 _save_checkpoint(model, run_dir / "checkpoints")
+                exc.run_dir = run_dir  # the CLI's continue command names it
                 raise
             _save_checkpoint(model, run_dir / "checkpoints")
         _save_model(model, run_dir / "model.zip")

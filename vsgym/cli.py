@@ -45,6 +45,17 @@ STUDIES: tuple[str, ...] = (
     "vsgym.commands.zoom_study",
 )
 EXPERIMENTS: tuple[str, ...] = ("vsgym.commands.malis2003",)
+EXTRA_OF_MODULE: dict[str, str] = {
+    "torch": "train",
+    "stable_baselines3": "train",
+    "sb3_contrib": "train",
+    "tensorboard": "train",
+    "rl_zoo3": "train",
+    "pybullet": "envs",
+    "gymnasium": "envs",
+    "ray": "ray",
+}
+"""The extra that installs each optional top-level module (``pyproject.toml``)."""
 
 
 def _register_group(sub, name: str, help_: str, modules: Sequence[str]) -> None:
@@ -128,6 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     except ValueError:  # not the main thread: leave SIGTERM alone
         pass
+    store = None
     try:
         with _run_settings(args) as store:
             code = args.func(args)
@@ -147,6 +159,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError, OSError) as exc:
         parser.exit(2, f"vsgym {name}: error: {_one_line(exc)}\n")
     except ImportError as exc:
+        extra = EXTRA_OF_MODULE.get((getattr(exc, "name", None) or "").split(".")[0])
+        if extra is not None:  # a missing optional dependency: say which extra brings it
+            hint = " (install torch==2.13.0 first)" if extra == "train" else ""
+            parser.exit(
+                2,
+                f"vsgym {name}: error: {exc.name} is missing: this command needs the "
+                f"[{extra}] extra, pip install 'vsgym[{extra}]'{hint}\n",
+            )
         if "vsgym[ray]" not in str(exc):
             raise
         parser.exit(2, f"vsgym {name}: error: {exc}\n")
@@ -157,6 +177,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if store is not None and store.is_dir() and not any(store.iterdir()):
+            store.rmdir()  # nothing stored (a failure before the first task): no empty folder
 
 
 if __name__ == "__main__":  # pragma: no cover

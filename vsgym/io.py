@@ -4,7 +4,9 @@ Policy (every command writes through it):
 
 - A **regular file** (or a path that does not exist yet) is written atomically: a
   temporary file in the same folder, then a rename, so a crash never leaves half a JSON,
-  figure or video behind, and a reader never sees one.
+  figure or video behind, and a reader never sees one. A replaced file keeps its mode
+  and owner; a new one gets ``0666 & ~umask``. The temporary file of a write that was
+  killed before its rename is removed by the next write of the same output.
 - A **symlink** is followed: its final target is written atomically and the link stays a
   link (a dangling link creates its target).
 - A **character device or a FIFO** (``/dev/null``, ``/dev/stdout``, ``>(jq .)``) is
@@ -126,6 +128,8 @@ def check_output(
         OutputError: a wrong suffix, a directory, a block device or socket, a path under
             a regular file, or a folder where no file can be created.
     """
+    if not str(path):  # Path("") is "." : say what was given
+        raise OutputError(f"{what} is empty: give a file name")
     path = Path(path)
     if suffixes is not None:
         allowed = tuple(suffixes)
@@ -179,6 +183,15 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], Any]) -> Path:
     kind = _kind(given)
     if kind in ("dir", "other"):
         check_output(given)  # raises with the reason
+    try:
+        return _atomic_write(given, kind, write)
+    except OSError as exc:  # a full disk, an I/O error: say which output
+        if str(given) in str(exc):
+            raise
+        raise type(exc)(exc.errno, f"{exc.strerror or exc} (writing {given})") from None
+
+
+def _atomic_write(given: Path, kind: str, write: Callable[[str], Any]) -> Path:
     if kind == "stream":
         fd, tmp = tempfile.mkstemp(suffix=f".tmp{given.suffix}")
         os.close(fd)
@@ -194,20 +207,67 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], Any]) -> Path:
         target.parent.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
         raise OutputError(f"cannot write {str(given)!r}: a parent of it is a file") from None
+    _remove_stale_temporaries(target)
+    before = target.stat() if kind == "file" else None
     fd, tmp = tempfile.mkstemp(
-        dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}"
+        dir=target.parent,
+        prefix=f".{target.name}.{os.getpid()}.",
+        suffix=f".tmp{target.suffix}",
     )
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make results private
     try:
         write(tmp)
+        if before is None:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would make results private
+        else:  # a replaced file keeps its mode and owner
+            os.chmod(tmp, stat.S_IMODE(before.st_mode))
+            if (before.st_uid, before.st_gid) != (os.geteuid(), os.getegid()):
+                try:
+                    os.chown(tmp, before.st_uid, before.st_gid)
+                except PermissionError:  # not root: the file becomes the writer's
+                    pass
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return given
+
+
+def _remove_stale_temporaries(target: Path) -> None:
+    """Remove the temporary files of earlier writes of ``target`` whose process is gone.
+
+    ``atomic_write`` names them ``.<name>.<pid>.<random>.tmp<suffix>``; a write killed
+    before its rename leaves one behind. A live process's file (a concurrent write) stays.
+    """
+    prefix, suffix = f".{target.name}.", f".tmp{target.suffix}"
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        return
+    for entry in entries:
+        name = entry.name
+        if not (name.startswith(prefix) and name.endswith(suffix)):
+            continue
+        pid = name[len(prefix) :].split(".", 1)[0]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        try:
+            os.unlink(entry.path)
+        except OSError:
+            pass
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: it exists
+        return True
+    return True
 
 
 def write_json(path: str | os.PathLike, data: Any) -> Path:

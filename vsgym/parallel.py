@@ -27,8 +27,9 @@ be written as if it were complete. Pool workers die with this process (Linux
 ``Interrupted``) every worker is killed before the exception goes on.
 
 Resume. With a ``cache_dir``, every finished task's result is stored there as
-``seed<seed>-<hash>.pkl`` (the hash of the function's name and the pickled task: the
-task's whole configuration, or its ``resume_key``), atomically; with ``resume`` the
+``seed<seed>-<hash>.npz`` (the hash of the function's name and the pickled task: the
+task's whole configuration, or its ``resume_key``), atomically, as data that loading
+cannot run code from (``vsgym.taskstore``: JSON and arrays, no pickle); with ``resume`` the
 tasks whose file exists are not run again, so a run killed at any point and resumed
 returns exactly the results of an uninterrupted one. ``task_settings`` sets the
 timeout, cache folder and resume flag of every ``run_tasks`` call inside it (the CLI
@@ -310,7 +311,7 @@ def _check_options(backend: str, workers: int, address: str | None) -> None:
 
 
 def _task_file(cache_dir: Path, fn: Callable[[Any], Any], task: Any) -> Path:
-    """``seed<seed>-<hash>.pkl``: the hash covers the function and the whole task.
+    """``seed<seed>-<hash>.npz``: the hash covers the function and the whole task.
 
     A task with a ``resume_key`` attribute is hashed by it instead (what decides its
     result, without e.g. the command line that changes when the run is resumed).
@@ -322,23 +323,26 @@ def _task_file(cache_dir: Path, fn: Callable[[Any], Any], task: Any) -> Path:
     name = f"{getattr(fn, '__module__', '')}.{getattr(fn, '__qualname__', repr(fn))}"
     digest = hashlib.sha256(name.encode() + b"\0" + data).hexdigest()[:24]
     seed = task_seed(task)
-    return cache_dir / (f"{digest}.pkl" if seed is None else f"seed{seed}-{digest}.pkl")
+    return cache_dir / (f"{digest}.npz" if seed is None else f"seed{seed}-{digest}.npz")
 
 
-def _store(path: Path, result: Any) -> None:
+def _store(path: Path, result: Any, bar: _Progress) -> None:
+    """Store a task's result as data (``vsgym.taskstore``); one that is not data is not."""
     from vsgym.io import atomic_write
+    from vsgym.taskstore import Unstorable, dump_result
 
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as fh:
-            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
-
-    atomic_write(path, write)
+    try:
+        atomic_write(path, lambda tmp: dump_result(result, tmp))
+    except Unstorable as exc:
+        bar.write(f"the result of {path.name} holds {exc}: not stored, resume runs it again")
 
 
 def _load(path: Path, bar: _Progress) -> tuple[bool, Any]:
+    """A stored result (data only: no pickle is loaded), or (False, None) to run it again."""
+    from vsgym.taskstore import load_result
+
     try:
-        with open(path, "rb") as fh:
-            return True, pickle.load(fh)
+        return True, load_result(path)
     except Exception as exc:  # noqa: BLE001  (an unreadable file is simply redone)
         bar.write(f"stored result {path} unreadable ({exc}); running its task again")
         return False, None
@@ -430,7 +434,7 @@ def run_tasks(
 
         def done(i: int, result: Any) -> None:
             if files is not None:
-                _store(files[i], result)
+                _store(files[i], result, bar)
             results[i] = result
             bar.update()
 

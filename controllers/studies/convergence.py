@@ -328,6 +328,8 @@ def convergence_study(
     if max_tilt_deg is None:
         max_tilt_deg = 0.75 * np.rad2deg(camera.fov[0]) / 2
     max_tilt_deg = finite_scalar("max_tilt_deg", max_tilt_deg, nonneg=True)
+    if max_tilt_deg > 180:  # a cap of optical-axis directions: at most the whole sphere
+        raise ValueError(f"max_tilt_deg must be at most 180 (deg), got {max_tilt_deg:g}")
     initial, desired = tahri_pose_pairs(
         np.random.default_rng(seeds[0]), target, camera, runs, max_tilt=np.deg2rad(max_tilt_deg)
     )

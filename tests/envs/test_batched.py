@@ -98,10 +98,10 @@ class Reference:
         lost = not visible.all()
         # the reward's spec: potential -3 log(e + 1e-3), time, success, failure costs
         reward = 3 * (np.log(self.e + 1e-3) - np.log(e + 1e-3)) - 0.01
-        if success:
-            reward += 10
+        most_progress = 3 * (np.log(2 + 1e-3) - np.log(1e-3))  # e from 2 to 0
+        if success:  # the contract: above any episode's progress, by 10
+            reward += 10 + most_progress
         elif lost:
-            most_progress = 3 * (np.log(2 + 1e-3) - np.log(1e-3))  # e from 2 to 0
             reward -= self.task.failure_penalty + most_progress + 0.01 * (self.horizon - self.steps)
         self.e = e
         terminated = success or lost

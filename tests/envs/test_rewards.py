@@ -18,7 +18,7 @@ from vsgym.envs import (
     ZOOM_ENV_IDS,
     ZOOM_RESIDUAL_ENV_IDS,
 )
-from vsgym.envs.task import failure_cost, progress_potential, servo_reward
+from vsgym.envs.task import SUCCESS_REWARD, failure_cost, progress_potential, servo_reward
 
 ZOOM_IDS = ZOOM_ENV_IDS + ZOOM_RESIDUAL_ENV_IDS
 
@@ -85,7 +85,7 @@ def test_servo_reward_bound_holds_for_every_carry_on():
     expected = 3.0 * np.log((e_prev + 1e-3) / (e + 1e-3))
     np.testing.assert_allclose(terms["progress"], expected)
     np.testing.assert_allclose(terms["failure"], [0.0, -failure_cost(5)])
-    np.testing.assert_allclose(terms["success"], [10.0, 0.0])
+    np.testing.assert_allclose(terms["success"], [SUCCESS_REWARD, 0.0])
     assert failure_cost(0, 0.0) == pytest.approx(3.0 * np.log(2.001 / 0.001))
 
 

@@ -50,7 +50,7 @@ def test_observation_reward_and_info(env):
     assert obs[OBSERVATION_NAMES.index("focal")] == pytest.approx(-1.0)  # the widest focal
     obs, reward, term, trunc, info = env.step(np.array([0.5], dtype=np.float32))
     assert env.observation_space.contains(obs)
-    assert set(info["reward_terms"]) == {"precision", "lost", "time", "final", "failure"}
+    assert set(info["reward_terms"]) == {"precision", "lost", "time", "final", "success", "failure"}
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     assert info["reward_terms"]["precision"] < 0 and info["detection_error_px"] > 0
     assert not (term or trunc)
@@ -332,4 +332,28 @@ def test_study_zoom_groups_models_by_algorithm(tmp_path):
     assert model_groups("zoom-agent", [paths[0], paths[2]]) == [
         ("zoom-agent-1", "zoom-agent"),
         ("zoom-agent-2", "zoom-agent"),
+    ]
+
+
+def test_study_zoom_puts_a_model_of_another_env_in_a_row_of_its_own(tmp_path):
+    from vsgym.commands.zoom_study import model_groups
+
+    paths = []
+    for i, (algo, env_id) in enumerate(
+        [("ppo", "vsgym/ZoomControlFast-v0"), ("ppo", "vsgym/ZoomTrack-v0"),
+         ("ppo", "vsgym/ZoomTrack-v0"), ("sac", "vsgym/ZoomTrack-v0")]  # fmt: skip
+    ):
+        path = tmp_path / f"m{i}.zip"
+        path.write_bytes(b"")
+        path.with_suffix(".json").write_text(json.dumps({"algo": algo, "env_id": env_id}))
+        paths.append(path)
+    assert model_groups("zoom-agent", paths, "vsgym/ZoomTrack-v0") == [
+        ("zoom-agent-ppo@ZoomControlFast", "zoom-agent-ppo@ZoomControlFast"),
+        ("zoom-agent-ppo-1", "zoom-agent-ppo"),
+        ("zoom-agent-ppo-2", "zoom-agent-ppo"),
+        ("zoom-agent-sac", "zoom-agent-sac"),
+    ]
+    # on the static study the static agent's training variant is its own env
+    assert model_groups("zoom-agent", paths[:1], "vsgym/ZoomControl-v0") == [
+        ("zoom-agent", "zoom-agent")
     ]

@@ -10,6 +10,7 @@ import pytest
 import vsgym.envs
 from vsgym.envs import MODEL_ENV_IDS, RESIDUAL_ENV_ID
 from vsgym.envs.policies import ModelPolicy
+from vsgym.training.agents import embedded_normalization
 from vsgym.training.algorithms import algorithm_from_zip, get_algorithm
 from vsgym.training.compare import SHIPPED_MODELS, load_policy_spec, shipped_model
 from vsgym.training.train import EVAL_SEED
@@ -46,7 +47,8 @@ def test_shipped_model_loads_on_its_id_and_runs_an_episode(path):
     model = get_algorithm(algo).sb3_class().load(path, env=env, device="cpu")
     obs, info = env.reset(seed=EVAL_SEED)
     # a model trained with normalize: true sees its observations through its statistics
-    normalized = path.with_name(f"{path.stem}_vecnormalize.pkl").is_file()
+    normalized = embedded_normalization(path) is not None
+    assert not path.with_name(f"{path.stem}_vecnormalize.pkl").exists()  # no pickle shipped
     policy = ModelPolicy(path) if normalized else None
     if policy is not None:
         policy.reset(env)
@@ -122,3 +124,30 @@ def test_evaluate_runs_a_model_with_the_env_kwargs_of_its_record(tmp_path, capsy
     # a recorded argument overridden on the command line runs, and is said
     assert main(common + ["--env-kwargs", "residual_scale=0.5"]) == 0
     assert "note: its record says" in capsys.readouterr().out
+
+
+SHIPPED_TABLE = json.loads((ROOT / "docs" / "shipped-models.json").read_text())["rows"]
+
+
+def test_every_shipped_model_has_a_row_of_the_shipped_models_table():
+    from vsgym.training.agents import shipped_agents
+
+    assert {r["model"] for r in SHIPPED_TABLE} == set(shipped_agents())
+    readme = (ROOT / "README.md").read_text()
+    for row in SHIPPED_TABLE:  # the README's table is the JSON's (benchmarks/shipped_models.py)
+        assert f"| `{row['model']}` | `{row['env']}` | {row['observation']} |" in readme, row
+
+
+@pytest.mark.parametrize(
+    "row", SHIPPED_TABLE, ids=lambda r: f"{r['model']}-{r['env'].split('/')[1]}-{r['seed']}"
+)
+def test_a_row_of_the_shipped_models_table_replays_on_its_first_seeds(row):
+    """``vsgym evaluate --model NAME`` on the row's seeds: the recorded episodes again."""
+    from vsgym.envs.evaluation import evaluate_policy
+    from vsgym.training.agents import model_path
+
+    policy = ModelPolicy(model_path(row["model"]))
+    result = evaluate_policy(row["env"], policy, 2, seed=row["seed"], env_kwargs=row["env_kwargs"])
+    assert [e.success for e in result.episodes] == row["episode_success"][:2]
+    n, wins = len(row["episode_success"]), sum(row["episode_success"])
+    assert row["success_rate"] == pytest.approx(wins / n)

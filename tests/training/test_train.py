@@ -1,6 +1,9 @@
 """The training toolkit: tiny budgets (SB3 test_run style); the learning check: test_learning."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -331,8 +334,9 @@ def test_sigkilled_process_resumes_from_its_last_checkpoint(tmp_path, tiny_ppo):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     steps = latest_checkpoint(run_dir)[0]
-    result = train(ENV, "ppo", timesteps=steps + 64, log_folder=logs, resume=True,
-                   eval_freq=64, eval_episodes=1, save_freq=64)  # fmt: skip
+    with pytest.raises(ValueError, match=r"eval_freq=64 \(the run has 100000\)"):
+        train(ENV, "ppo", timesteps=steps + 64, log_folder=logs, resume=True, eval_freq=64)
+    result = train(ENV, "ppo", timesteps=steps + 64, log_folder=logs, resume=True)
     assert result.resumed_from.name == f"model_{steps}_steps.zip"
     assert result.num_timesteps == steps + 64 and result.run_dir == run_dir
     assert len({p.parent for p in event_files(run_dir)}) == 1
@@ -344,9 +348,10 @@ def test_ctrl_c_saves_a_checkpoint_to_resume_from(tmp_path, tiny_ppo):
         tiny_train(tmp_path, tiny_ppo, timesteps=256, callbacks=[ctrl_c])
     run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
     assert latest_checkpoint(run_dir)[0] == 100
-    result = train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True, eval_freq=64,
-                   eval_episodes=1, save_freq=64)  # fmt: skip
+    result = train(ENV, "ppo", log_folder=tmp_path / "logs", resume=True)  # the recorded ones
     assert result.resumed_from.name == "model_100_steps.zip" and result.num_timesteps >= 256
+    resumed = yaml.safe_load((run_dir / "args-resume-1.yml").read_text())
+    assert (resumed["eval_freq"], resumed["eval_episodes"], resumed["save_freq"]) == (64, 2, 64)
 
 
 def test_tiny_tqc_run_resumes_and_evaluates(tmp_path, tiny, capsys):
@@ -371,17 +376,29 @@ def test_tiny_tqc_run_resumes_and_evaluates(tmp_path, tiny, capsys):
     assert f"model: {bare} (tqc)" in capsys.readouterr().out
 
 
-def test_normalized_run_saves_its_statistics_beside_every_model(tmp_path, tiny_ppo, capsys):
-    """normalize: true (VecNormalize): evaluations, evaluate --model and resume agree."""
+def _vec_normalize(path):
+    import pickle
+
+    with open(path, "rb") as fh:
+        return pickle.load(fh)
+
+
+def test_normalized_run_saves_its_statistics_in_every_model(tmp_path, tiny_ppo, capsys):
+    """normalize: true (VecNormalize): evaluations, evaluate --model, enjoy and resume agree."""
+    from vsgym.training.agents import embedded_normalization, load_agent
     from vsgym.training.algorithms import load_normalization, normalization_file
 
     first = tiny_train(tmp_path, tiny_ppo, timesteps=128, overrides={"normalize": True})
     run_dir = first.run_dir
     assert yaml.safe_load((run_dir / "config.yml").read_text())["normalize"] is True
     for name in ("best_model.zip", "model.zip", "checkpoints/model_64_steps.zip"):
-        assert normalization_file(run_dir / name).is_file(), name
+        assert embedded_normalization(run_dir / name) is not None, name  # in the zip
+        assert normalization_file(run_dir / name).is_file(), name  # the whole state, for resume
+    vec = _vec_normalize(normalization_file(run_dir / "model.zip"))
+    assert vec.obs_rms.count > 128  # the training statistics
     norm = load_normalization(run_dir / "model.zip")
-    assert norm.obs_rms.count > 128 and not norm.training  # the training statistics, frozen
+    np.testing.assert_array_equal(norm.mean, vec.obs_rms.mean)
+    np.testing.assert_array_equal(norm.var, vec.obs_rms.var)
     assert load_normalization(tmp_path / "elsewhere.zip") is None
     # vsgym evaluate normalizes as the evaluations did: the same episodes
     best = json.loads((run_dir / "evaluations.json").read_text())["best"]
@@ -393,12 +410,30 @@ def test_normalized_run_saves_its_statistics_beside_every_model(tmp_path, tiny_p
     assert json.loads(out.read_text())["final_translation_error_m"]["median"] == pytest.approx(
         best["median_final_translation_error_m"], rel=1e-9
     )
+    # so does load_agent, with the zip alone (statistics pickle removed)
+    alone = tmp_path / "alone.zip"
+    alone.write_bytes((run_dir / "best_model.zip").read_bytes())
+    agent = load_agent(alone)
+    assert agent.normalization is not None and agent.env_id is None  # no record beside it
+    # rl-zoo3's enjoy finds the best model's statistics in its layout and uses them
+    zoo = run_dir / "vsgym-PinholeServo-v0"
+    assert (zoo / "vecnormalize.pkl").read_bytes() == normalization_file(
+        run_dir / "best_model.zip"
+    ).read_bytes()
+    cmd = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", ENV, "-f",
+           str(tmp_path / "logs"), "--exp-id", "1", "--load-best", "-n", "5", "--no-render",
+           "--gym-packages", "vsgym.envs", "--device", "cpu"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Loading running average" in proc.stdout
     # a resumed run goes on with the checkpoint's statistics
     result = train(ENV, "ppo", timesteps=192, log_folder=tmp_path / "logs", resume=True,
                    eval_freq=64, eval_episodes=2, save_freq=64)  # fmt: skip
     assert result.model.get_vec_normalize_env() is not None
-    count = load_normalization(run_dir / "checkpoints" / "model_192_steps.zip").obs_rms.count
-    assert count == pytest.approx(norm.obs_rms.count + 1 + 64)  # its first reset, 64 steps
+    ckpt = run_dir / "checkpoints" / "model_192_steps.zip"
+    count = _vec_normalize(normalization_file(ckpt)).obs_rms.count
+    assert count == pytest.approx(vec.obs_rms.count + 1 + 64)  # its first reset, 64 steps
 
 
 def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
@@ -407,7 +442,7 @@ def test_sac_resume_reloads_the_replay_buffer(tmp_path, tiny):
     assert first.model.replay_buffer.size() == 48
     assert (first.run_dir / "checkpoints" / "model_replay_buffer_48_steps.pkl").is_file()
     result = train(ENV, "sac", timesteps=80, log_folder=tmp_path / "logs", resume=True,
-                   eval_freq=48, eval_episodes=1, save_freq=32)  # fmt: skip
+                   eval_freq=48, save_freq=32)  # fmt: skip
     assert result.run_dir == first.run_dir and result.num_timesteps == 80
     assert result.model.replay_buffer.size() == 80  # 48 reloaded + 32 new transitions
 
@@ -593,3 +628,25 @@ def test_training_cost_counts_the_monitor_episodes_else_the_record_steps(tmp_pat
     (shipped / "other.json").write_text(json.dumps({"timesteps_trained": 128}))
     assert training_cost(shipped / "other.zip")["unit"] == "timesteps"
     assert training_cost(shipped / "none.zip")["value"] is None
+
+
+def test_a_killed_batched_run_keeps_logging_its_episodes_after_resume(tmp_path, tiny_ppo):
+    """--vec batched: one monitor file of every sub-env, cut at the checkpoint's count."""
+    with pytest.raises(RuntimeError, match="killed"):
+        tiny_train(tmp_path, tiny_ppo, timesteps=512, vec="batched", n_envs=4, eval_freq=10**6,
+                   callbacks=[Kill(300)])  # fmt: skip
+    run_dir = tmp_path / "logs" / "ppo" / "vsgym-PinholeServo-v0_1"
+    steps = latest_checkpoint(run_dir)[0]
+    counts = run_dir / "checkpoints" / f"model_{steps}_steps.monitor.json"
+    counted = json.loads(counts.read_text())
+    before = (run_dir / "monitor" / "batched.monitor.csv").read_text().splitlines()
+    assert len(before) - 2 >= counted["batched.monitor.csv"]  # rows after it: abandoned
+    result = train(ENV, "ppo", timesteps=768, log_folder=tmp_path / "logs", resume=True)
+    assert result.num_timesteps >= 768
+    after = (run_dir / "monitor" / "batched.monitor.csv").read_text().splitlines()
+    kept = before[: 2 + counted["batched.monitor.csv"]]
+    assert after[: len(kept)] == kept and sum(line.startswith("#") for line in after) == 1
+    new_rows = after[len(kept):]
+    assert sum(int(row.split(",")[1]) for row in new_rows) > (768 - steps) - 4 * CHEAP["horizon"]
+    t = [float(row.split(",")[2]) for row in after[2:]]
+    assert t == sorted(t)  # the wall-time column goes on from the first segment's start

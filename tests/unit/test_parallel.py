@@ -163,9 +163,11 @@ def test_stored_results_are_reused_on_resume_and_only_then(helpers, tmp_path, wo
     todo = tasks(4, dir=str(marks), fail=[])
     assert run_tasks(helpers.fail_once, todo, workers=workers, cache_dir=store) == [0, 1, 2, 3]
     files = sorted(p.name for p in store.iterdir())
-    assert len(files) == 4 and all(f.startswith("seed1") and f.endswith(".pkl") for f in files)
+    assert len(files) == 4 and all(f.startswith("seed1") and f.endswith(".npz") for f in files)
     # a stored result is returned as it was stored, without running its task
-    (store / files[0]).write_bytes(__import__("pickle").dumps("stored"))
+    from vsgym.taskstore import dump_result
+
+    dump_result("stored", store / files[0])
     with parallel.task_settings(cache_dir=store, resume=True):
         out = run_tasks(helpers.fail_once, todo, workers=workers, progress=False)
     assert files[0].startswith("seed10-")  # task 0's file

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -10,7 +11,7 @@ from vsgym import cameras
 from vsgym.cameras import CAMERA_TYPES, Camera
 from vsgym.errors import ModelError
 
-__all__ = ["make_camera", "nominal_camera", "positive_float", "nonneg_float"]
+__all__ = ["make_camera", "nominal_camera", "positive_float", "nonneg_float", "output_path"]
 
 
 def make_camera(
@@ -49,3 +50,10 @@ def nonneg_float(text: str) -> float:
     if not np.isfinite(value) or value < 0:
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
     return value
+
+
+def output_path(text: str) -> Path:
+    """Argparse type of an output path (``--json``, ``--out``, ``--video``): not empty."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path: give a file or folder name")
+    return Path(text)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vsgym.commands._common import make_camera, nonneg_float, positive_float
+from vsgym.commands._common import make_camera, nonneg_float, output_path, positive_float
 from vsgym.commands._preflight import check_outputs
 from vsgym.parallel import add_backend_args, backend_options
 
@@ -56,8 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="runs servoed as one batch, one parallel task (default 100; the pixel noise "
         "is drawn per task)",
     )
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=None, help="folder for convergence.png")
+    p.add_argument("--json", type=output_path, default=None)
+    p.add_argument("--out", type=output_path, default=None, help="folder for convergence.png")
     add_backend_args(p)
     p.set_defaults(func=run)
 

@@ -6,6 +6,7 @@ import argparse
 import ast
 from pathlib import Path
 
+from vsgym.commands._common import output_path
 from vsgym.commands._preflight import check_env_policy, check_outputs
 from vsgym.parallel import add_backend_args, backend_options
 
@@ -56,8 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--env",
-        required=True,
-        help="an id of vsgym.envs.ENV_IDS or MODEL_ENV_IDS (a model's record names its id)",
+        default=None,
+        help="an id of vsgym.envs.ENV_IDS or MODEL_ENV_IDS (default with --model: the id its "
+        "record names)",
     )
     p.add_argument(
         "--controller",
@@ -97,20 +99,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--model",
-        type=Path,
         default=None,
-        help="an SB3 model zip (implies --controller model), or the zip of zoom-agent "
-        "(default: the shipped one); on the env it was trained on, the env_kwargs of its "
-        "record (ZIP.json) apply, under --env-kwargs",
+        help="an SB3 model zip or a shipped model's name (pinhole-ppo, fisheye-ppo, "
+        "zoom-agent, ...: vsgym.training.shipped_agents) (implies --controller model), or "
+        "the zip of zoom-agent (default: the shipped one); on the env it was trained on, "
+        "the env_kwargs of its record (ZIP.json) apply, under --env-kwargs",
     )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--gain", type=float, default=1.0, help="lambda, 1/s")
     p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=None, help="folder for evaluate.png")
+    p.add_argument("--json", type=output_path, default=None)
+    p.add_argument("--out", type=output_path, default=None, help="folder for evaluate.png")
     p.add_argument(
-        "--video", type=Path, default=None, help="video of the first episode (.mp4/.gif)"
+        "--video", type=output_path, default=None, help="video of the first episode (.mp4/.gif)"
     )
     p.add_argument(
         "--episodes-per-task",
@@ -132,6 +134,15 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args, "evaluate.png")  # before any work: a bad path fails now
     if args.controller is None:
         args.controller = "model" if args.model is not None else "sdelta"
+    if args.model is not None:
+        from vsgym.training.agents import model_path
+
+        args.model = model_path(args.model)  # a file, or a shipped model's name
+    if args.env is None:
+        recorded = None if args.model is None else _trained_on(args.model)
+        if recorded is None:
+            raise ValueError("--env is required (only a model with a record names its env)")
+        args.env = recorded[0]
     env_ids = ENV_IDS + MODEL_ENV_IDS
     if args.env not in env_ids:
         raise ValueError(f"--env must be one of {', '.join(env_ids)}; got {args.env!r}")
@@ -177,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         **backend_options(args),
     )
     summary = result.summary()
+    summary["episode_success"] = [bool(e.success) for e in result.episodes]  # seed, seed + 1, ...
     if isinstance(policy, AnalyticPolicy):  # the law that ran, whatever it was named by
         from vsgym.controllers import gain_json
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vsgym.commands._common import positive_float
+from vsgym.commands._common import output_path, positive_float
 from vsgym.commands._preflight import check_outputs
 
 
@@ -25,8 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gain", type=positive_float, default=0.1, help="lambda")
     p.add_argument("--no-zoom", action="store_true", help="keep the focal at f0")
     p.add_argument("--max-iter", type=int, default=2000)
-    p.add_argument("--out", type=Path, default=None, help="folder for malis2003.png")
-    p.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
+    p.add_argument("--out", type=output_path, default=None, help="folder for malis2003.png")
+    p.add_argument("--json", type=output_path, default=None, help="write the summary as JSON")
     p.set_defaults(func=_cmd)
 
 

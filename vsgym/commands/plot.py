@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vsgym.commands._common import output_path
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``plot`` sub-command."""
@@ -18,10 +20,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "evaluations.json stands for every run below it (a log folder, a sweep folder).",
     )
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders")
-    p.add_argument("--out", type=Path, required=True, help="the figure (.png, .pdf or .svg)")
+    p.add_argument(
+        "--out", type=output_path, required=True, help="the figure (.png, .pdf or .svg)"
+    )
     p.add_argument("--title", default=None, help="the figure's title")
     p.add_argument(
-        "--json", type=Path, default=None, help="also write the curves (steps, mean, std) as JSON"
+        "--json",
+        type=output_path,
+        default=None,
+        help="also write the curves (steps, mean, std) as JSON",
     )
     p.set_defaults(func=run)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from vsgym.cameras import CAMERA_TYPES
-from vsgym.commands._common import make_camera, nonneg_float, positive_float
+from vsgym.commands._common import make_camera, nonneg_float, output_path, positive_float
 from vsgym.commands._preflight import check_outputs
 from vsgym.parallel import add_backend_args, backend_options
 from vsgym.targets import TARGET_NAMES
@@ -74,8 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also measure the focal error tolerated and the critical depth-distribution error",
     )
-    p.add_argument("--out", type=Path, default=None, help="folder for robustness.png")
-    p.add_argument("--json", type=Path, default=None, help="write the grids as JSON")
+    p.add_argument("--out", type=output_path, default=None, help="folder for robustness.png")
+    p.add_argument("--json", type=output_path, default=None, help="write the grids as JSON")
     add_backend_args(p)
     p.set_defaults(func=_cmd)
 

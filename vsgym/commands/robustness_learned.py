@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from vsgym.commands._common import output_path
 from vsgym.commands._preflight import check_env_policy, check_model, check_outputs
 from vsgym.commands.evaluate import _kv
 from vsgym.parallel import add_backend_args, backend_options
@@ -111,8 +112,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "which seeds below 10000 and evaluates at 10000)",
     )
     p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
-    p.add_argument("--json", type=Path, default=None, help="write the maps as JSON")
-    p.add_argument("--out", type=Path, default=None, help="folder for robustness-learned.png")
+    p.add_argument("--json", type=output_path, default=None, help="write the maps as JSON")
+    p.add_argument(
+        "--out", type=output_path, default=None, help="folder for robustness-learned.png"
+    )
     add_backend_args(p)
     p.set_defaults(func=_cmd)
 

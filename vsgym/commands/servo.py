@@ -8,7 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vsgym.commands._common import make_camera, nominal_camera, nonneg_float, positive_float
+from vsgym.commands._common import (
+    make_camera,
+    nominal_camera,
+    nonneg_float,
+    output_path,
+    positive_float,
+)
 from vsgym.commands._preflight import check_outputs
 from vsgym.targets import TARGET_NAMES
 
@@ -45,8 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=nonneg_float, default=0.0, help="pixel noise std, px")
     p.add_argument("--max-iter", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="folder for the figure servo.png")
-    p.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
+    p.add_argument("--out", type=output_path, default=None, help="folder for the figure servo.png")
+    p.add_argument("--json", type=output_path, default=None, help="write the summary as JSON")
     p.set_defaults(func=_cmd_servo)
 
 

@@ -9,29 +9,61 @@ from pathlib import Path
 
 from vsgym.commands.evaluate import _kv
 
+FINAL_EPISODES = 100
+"""``--final-episodes`` of a new run."""
 
-def add_run_args(p: argparse.ArgumentParser) -> None:
-    """The arguments of a training run shared by ``vsgym train`` and ``vsgym sweep``."""
+
+def add_run_args(p: argparse.ArgumentParser, *, resumable: bool = False) -> None:
+    """The arguments of a training run shared by ``vsgym train`` and ``vsgym sweep``.
+
+    ``resumable`` (``vsgym train``): ``--env`` and ``--algo`` may come from the run folder of
+    ``--resume RUN_DIR``, and the run arguments default to None, so that a resumed run
+    takes its recorded values and a new one ``vsgym.training.train.RUN_DEFAULTS``.
+    """
+    from_run = " (with --resume RUN_DIR: the run's)" if resumable else ""
     p.add_argument(
         "--env",
-        required=True,
+        required=not resumable,
         help="an id of vsgym.envs.ENV_IDS or MODEL_ENV_IDS: the env trained is exactly "
-        "gym.make(ENV) with --env-kwargs",
+        "gym.make(ENV) with --env-kwargs" + from_run,
     )
     p.add_argument(
-        "--algo", required=True, help="ppo, sac or tqc (any case; vsgym.training.algorithms)"
+        "--algo",
+        required=not resumable,
+        help="ppo, sac or tqc (any case; vsgym.training.algorithms)" + from_run,
     )
     p.add_argument(
         "--timesteps", type=int, default=None, help="total env steps (default: the config's)"
     )
-    p.add_argument("--log-folder", type=Path, default=Path("logs"))
+    p.add_argument(
+        "--log-folder",
+        type=Path,
+        default=Path("logs"),
+        help="the root of the run folders <log-folder>/<algo>/<env-name>_<n> (default logs)",
+    )
     p.add_argument(
         "--hyperparams", type=Path, default=None, help="a yml file instead of the packaged one"
     )
-    p.add_argument("--env-kwargs", nargs="*", type=_kv, default=[], metavar="KEY=VALUE")
-    p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations")
-    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
-    p.add_argument("--save-freq", type=int, default=10_000, help="env steps between checkpoints")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        type=_kv,
+        default=[],
+        metavar="KEY=VALUE",
+        help="env arguments, Python literals (difficulty=0.5 ik=newton): gym.make(ENV, ...)",
+    )
+    kept = "; a resumed run keeps its own" if resumable else ""
+    for flag, default, what in (
+        ("--eval-freq", 10_000, "env steps between evaluations"),
+        ("--eval-episodes", 10, "episodes per evaluation"),
+        ("--save-freq", 10_000, "env steps between checkpoints"),
+    ):
+        p.add_argument(
+            flag,
+            type=int,
+            default=None if resumable else default,
+            help=f"{what} (default {default}{kept})",
+        )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--resume continues the latest run from its last checkpoint. Needs the [train] "
         "extra.",
     )
-    add_run_args(p)
+    add_run_args(p, resumable=True)
     p.add_argument(
         "--set",
         dest="overrides",
@@ -64,8 +96,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--final-episodes",
         type=int,
-        default=100,
-        help="episodes of the best model's final evaluation on the test seeds (0: none)",
+        default=None,
+        help="episodes of the best model's final evaluation on the test seeds (0: none; "
+        f"default {FINAL_EPISODES}; a resumed run keeps its own)",
     )
     p.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: config)")
@@ -75,16 +108,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         const=True,
         default=False,
         metavar="RUN_DIR",
-        help="continue the latest run of this env and algo (or RUN_DIR) from its last "
-        "checkpoint; --timesteps is then the new total budget",
+        help="continue the latest run of --env and --algo under --log-folder (or RUN_DIR, "
+        "whose env and algo are then read from it) from its last checkpoint, with its "
+        "recorded arguments; an argument given that differs from the record is refused; "
+        "--timesteps is then the new total budget",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--vec",
         choices=("pybullet", "batched"),
-        default="pybullet",
+        default=None,
         help="training envs: --n-envs PyBullet envs, or the batched numpy sub-envs of "
-        "vsgym.envs.batched (feature servo ids; evaluation stays on PyBullet)",
+        "vsgym.envs.batched (feature servo ids; evaluation stays on PyBullet; default "
+        "pybullet; a resumed run keeps its own)",
     )
     p.add_argument(
         "--threads",
@@ -111,7 +147,10 @@ def _override(text: str) -> tuple[str, object]:
 
 def command_line(args: argparse.Namespace) -> str:
     """The ``vsgym train`` command line that repeats ``args`` (every option spelled out)."""
-    words = ["vsgym", "train", "--env", args.env, "--algo", args.algo]
+    words = ["vsgym", "train"]
+    for name in ("env", "algo"):
+        if getattr(args, name) is not None:
+            words += [f"--{name}", getattr(args, name)]
     for name in ("timesteps", "seed", "n_envs", "log_folder", "hyperparams"):
         value = getattr(args, name)
         if value is not None:
@@ -126,16 +165,34 @@ def command_line(args: argparse.Namespace) -> str:
     for key, value in getattr(args, "overrides", []):
         words += ["--set", f"{key}={_word(value)}"]
     for name in ("eval_freq", "eval_episodes", "save_freq", "final_episodes"):
-        words += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
+        if getattr(args, name) is not None:
+            words += [f"--{name.replace('_', '-')}", str(getattr(args, name))]
     if args.resume is not False:
         words += ["--resume"] + ([] if args.resume is True else [str(args.resume)])
     if args.no_progress:
         words.append("--no-progress")
-    if getattr(args, "vec", "pybullet") != "pybullet":
+    if getattr(args, "vec", None) is not None:
         words += ["--vec", args.vec]
     if getattr(args, "threads", 1) != 1:
         words += ["--threads", str(args.threads)]
     return shlex.join(words)
+
+
+def _from_run_folder(args: argparse.Namespace) -> None:
+    """``--env`` and ``--algo`` of ``--resume RUN_DIR`` from its ``args.yml``, where not given.
+
+    Raises:
+        ValueError: RUN_DIR is not a run folder, or names another env or algo than given.
+    """
+    import yaml
+
+    record = Path(args.resume) / "args.yml"
+    if not record.is_file():
+        raise ValueError(f"--resume {str(args.resume)!r} is not a run folder (no args.yml)")
+    saved = yaml.safe_load(record.read_text(encoding="utf-8")) or {}
+    for name in ("env", "algo"):
+        if getattr(args, name) is None:
+            setattr(args, name, saved.get(name))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,10 +201,17 @@ def run(args: argparse.Namespace) -> int:
     from vsgym.training.algorithms import trainable_algorithm
     from vsgym.training.train import train
 
+    if args.resume not in (False, True) and (args.env is None or args.algo is None):
+        _from_run_folder(args)  # --resume RUN_DIR: its env and algo
+    for name in ("env", "algo"):
+        if getattr(args, name) is None:
+            raise ValueError(f"--{name} is required (unless --resume RUN_DIR names the run)")
     # --algo PPO is ppo: one run folder per algorithm
     args.algo = trainable_algorithm(args.algo).name
     check_folder(args.log_folder, what="--log-folder")
-    if args.final_episodes < 0:
+    if args.resume is False and args.final_episodes is None:
+        args.final_episodes = FINAL_EPISODES
+    if args.final_episodes is not None and args.final_episodes < 0:
         raise ValueError(f"--final-episodes must be >= 0, got {args.final_episodes}")
     overrides = dict(args.overrides)
     if len(overrides) < len(args.overrides):
@@ -187,11 +251,15 @@ def run(args: argparse.Namespace) -> int:
             vec=args.vec,
         )
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (vsgym.parallel.Interrupted)
-        print(
-            f"\ninterrupted: a checkpoint was saved; continue with: vsgym train --env "
-            f"{args.env} --algo {args.algo} --log-folder {args.log_folder} --resume",
-            file=sys.stderr,
-        )
+        run_dir = getattr(exc, "run_dir", None)
+        if run_dir is None:  # stopped before its folder: nothing to continue
+            print("\ninterrupted before the run started", file=sys.stderr)
+        else:  # the run's recorded arguments are the continuation's
+            print(
+                f"\ninterrupted: a checkpoint was saved; continue with: "
+                f"{shlex.join(['vsgym', 'train', '--resume', str(run_dir)])}",
+                file=sys.stderr,
+            )
         return 128 + getattr(exc, "signum", 2)
     print(
         f"{args.algo} on {args.env}: {result.num_timesteps} steps"

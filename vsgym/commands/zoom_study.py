@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vsgym.commands._common import output_path
 from vsgym.commands._preflight import check_env_policy, check_outputs
 from vsgym.parallel import add_backend_args, backend_options
 
@@ -66,8 +67,12 @@ def _focals(text: str) -> list[float]:
 
 
 def _models(text: str) -> list[Path]:
-    """A model zip or a comma list of them (e.g. one per training seed)."""
-    paths = [Path(v.strip()) for v in text.split(",") if v.strip()]
+    """A model zip or a comma list of them (e.g. one per training seed); shipped names too."""
+    from vsgym.training.agents import shipped_agents
+
+    shipped = shipped_agents()
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    paths = [shipped[n] if n in shipped and not Path(n).is_file() else Path(n) for n in names]
     if not paths:
         raise argparse.ArgumentTypeError(f"give a model zip or a comma list of zips, got {text!r}")
     if len(set(paths)) != len(paths):
@@ -83,16 +88,37 @@ def learned_labels(kind: str, count: int) -> list[str]:
     return [kind] if count == 1 else [f"{kind}-{i}" for i in range(1, count + 1)]
 
 
-def model_groups(kind: str, paths: list[Path]) -> list[tuple[str, str]]:
+def model_groups(
+    kind: str, paths: list[Path], env_id: str | None = None
+) -> list[tuple[str, str]]:
     """(row label, group) per model of a learned kind; one group per algorithm among them.
 
     Models of one algorithm are one group, the kind (its mean ± std over training seeds);
     models of several algorithms are grouped by it, e.g. zoom-agent-ppo-1, zoom-agent-sac.
+    A model whose record names another env than ``env_id`` (the shipped static-target agent
+    in a ZoomTrack study) is a group of its own, named after it: zoom-agent-ppo@ZoomControlFast.
     """
+    import json
+
     from vsgym.training.algorithms import algorithm_of_model
 
+    def trained_on(m: Path) -> str | None:
+        record = m.with_suffix(".json")
+        if env_id is None or not record.is_file():
+            return None
+        other = json.loads(record.read_text(encoding="utf-8")).get("env_id")
+        if other in (None, env_id) or other.startswith(f"{env_id[:-3]}"):  # an id's variants
+            return None
+        return other.split("/")[-1].rsplit("-v", 1)[0]
+
     algos = [algorithm_of_model(m) for m in paths]
-    groups = [kind if len(set(algos)) == 1 else f"{kind}-{a}" for a in algos]
+    homes = [trained_on(m) for m in paths]
+    own = [a for a, h in zip(algos, homes) if h is None]
+    groups = [
+        (kind if len(set(own)) <= 1 and len(own) == len(algos) else f"{kind}-{a}")
+        + ("" if h is None else f"@{h}")
+        for a, h in zip(algos, homes)
+    ]
     labels = {g: iter(learned_labels(g, groups.count(g))) for g in dict.fromkeys(groups)}
     return [(next(labels[g]), g) for g in groups]
 
@@ -177,9 +203,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--model",
         type=_models,
         default=None,
-        help="agent zip, or a comma list of zips (e.g. one per training seed: zoom-agent-1, "
-        "zoom-agent-2, ... with their mean ± std; models of several algorithms are grouped "
-        "by it: zoom-agent-ppo-1, zoom-agent-sac, ...; default: the shipped agent)",
+        help="agent zip or shipped model name (zoom-agent, ...), or a comma list of them "
+        "(e.g. one per training seed: zoom-agent-1, zoom-agent-2, ... with their mean ± "
+        "std; models of several algorithms are grouped by it: zoom-agent-ppo-1, "
+        "zoom-agent-sac, ...; one trained on another env is a row of its own, e.g. "
+        "zoom-agent-ppo@ZoomControlFast; default: the shipped agent)",
     )
     p.add_argument(
         "--policies",
@@ -195,8 +223,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "comma list of them (residual-zoom-1, ...): the residual-zoom row, its rule and "
         "scale read from the model's record; it runs on --env itself, on the same seeds",
     )
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("--out", type=Path, default=None, help="folder for zoom.png")
+    p.add_argument("--json", type=output_path, default=None)
+    p.add_argument("--out", type=output_path, default=None, help="folder for zoom.png")
     tune = p.add_argument_group(
         "tuning",
         "--tune searches the rules' parameters on training seeds (fast detection path, as "
@@ -334,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
                 ("heuristic, band 0.6-0.7", name, {}, WIDE_BAND, None, free),
             ]
         elif name in models:
-            for (label, group), m in zip(model_groups(name, models[name]), models[name]):
+            for (label, group), m in zip(model_groups(name, models[name], env_id), models[name]):
                 groups[label] = group
                 cases.append((label, name, {}, {}, m, training_cost(m)))
         else:
