@@ -47,14 +47,17 @@ layout.)
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import re
 import shlex
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -275,6 +278,33 @@ def _logger(run_dir: Path, name: str, purge_step: int | None, verbose: int):
     return Logger(folder=folder, output_formats=formats)
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block ends: a checkpoint is never cut mid-write.
+
+    (torch's zip writer, interrupted inside ``torch.save``, fails on its next write with
+    "unexpected pos" instead of stopping.) A signal that came meanwhile is delivered to its
+    handler when the block ends. Outside the main thread (no handlers) it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if held:
+            handler = previous[held[0]]
+            if callable(handler):
+                handler(held[0], None)
+            elif handler == signal.SIG_DFL or held[0] == signal.SIGINT:
+                signal.raise_signal(held[0])
+
+
 def _save_model(model: Any, path: Path) -> Path:
     """Save the ``VecNormalize`` statistics (where the run has them), then the model zip.
 
@@ -286,8 +316,6 @@ def _save_model(model: Any, path: Path) -> Path:
     from vsgym.training.agents import ObservationNormalization, embed_normalization
 
     norm = model.get_vec_normalize_env()
-    if norm is not None:
-        atomic_write(normalization_file(path), lambda tmp: norm.save(tmp))
     obs_norm = None if norm is None else ObservationNormalization.of_vec_normalize(norm)
 
     def write(tmp: str) -> None:
@@ -295,7 +323,10 @@ def _save_model(model: Any, path: Path) -> Path:
         if obs_norm is not None:
             embed_normalization(tmp, obs_norm)
 
-    return atomic_write(path, write)
+    with _signals_held():
+        if norm is not None:
+            atomic_write(normalization_file(path), lambda tmp: norm.save(tmp))
+        return atomic_write(path, write)
 
 
 def _zoo_stats(run_dir: Path, env_id: str) -> None:
@@ -323,15 +354,16 @@ def _save_checkpoint(model: Any, folder: Path) -> Path:
     A model checkpoint that exists therefore always has its replay buffer beside it.
     """
     steps = model.num_timesteps
-    if getattr(model, "replay_buffer", None) is not None:
-        atomic_write(
-            folder / f"model_replay_buffer_{steps}_steps.pkl",
-            lambda tmp: model.save_replay_buffer(tmp),
-        )
-    rows = _batched_monitor_rows(model)
-    if rows is not None:  # where a resume cuts the one file of every sub-env
-        write_json(folder / f"model_{steps}_steps.monitor.json", {BATCHED_MONITOR: rows})
-    return _save_model(model, folder / f"model_{steps}_steps.zip")
+    with _signals_held():  # the buffer, the count and the model: one checkpoint
+        if getattr(model, "replay_buffer", None) is not None:
+            atomic_write(
+                folder / f"model_replay_buffer_{steps}_steps.pkl",
+                lambda tmp: model.save_replay_buffer(tmp),
+            )
+        rows = _batched_monitor_rows(model)
+        if rows is not None:  # where a resume cuts the one file of every sub-env
+            write_json(folder / f"model_{steps}_steps.monitor.json", {BATCHED_MONITOR: rows})
+        return _save_model(model, folder / f"model_{steps}_steps.zip")
 
 
 BATCHED_MONITOR = "batched.monitor.csv"
